@@ -1,0 +1,249 @@
+"""MuJoCo adapter: loads the MJCF, maps joints by name, steps with ``mj_step``.
+
+Settings (all in code, each listed in ``info()["settings"]``):
+
+* ``timestep``: from the caller (MuJoCo default 0.002 s).
+* ``integrator``: from the caller, default ``"euler"`` (MuJoCo's default,
+  semi-implicit Euler); also ``"implicitfast"``, ``"implicit"``, ``"rk4"``.
+* ``enable.energy``: on (default off); without it ``d.energy`` stays zero.
+* ``gravity``: from the description, listed only when it differs from
+  MuJoCo's default (0, 0, -9.81).
+
+The applied force goes to ``qfrc_applied``, which MuJoCo keeps between steps.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from harness.engines.base import BodyInertial, Setting, as_vector
+from harness.export import model_paths, write_mjcf
+from symbolic.description import RobotDescription
+from symbolic.errors import DescriptionError, UsageError
+
+INTEGRATORS: dict[str, int] = {
+    "euler": int(mujoco.mjtIntegrator.mjINT_EULER),
+    "implicitfast": int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST),
+    "implicit": int(mujoco.mjtIntegrator.mjINT_IMPLICIT),
+    "rk4": int(mujoco.mjtIntegrator.mjINT_RK4),
+}
+_JOINT_TYPE = {"revolute": int(mujoco.mjtJoint.mjJNT_HINGE), "prismatic": int(mujoco.mjtJoint.mjJNT_SLIDE)}
+_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+_DEFAULT_TIMESTEP = 0.002
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (w, x, y, z), (3, 3)."""
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, np.asarray(q, dtype=float))
+    return R.reshape(3, 3)
+
+
+class MujocoEngine:
+    """MuJoCo simulation of one description.
+
+    Parameters
+    ----------
+    desc : RobotDescription
+        The robot; its joints are found in the MJCF by name.
+    timestep : float
+        Step, s.
+    integrator : str, optional
+        One of :data:`INTEGRATORS`; default ``"euler"``.
+    model_path : str or Path, optional
+        MJCF file; default the committed ``mjcf/<robot>/<robot>.xml`` (or, if
+        missing, :func:`write_mjcf` of the description).
+    """
+
+    name = "mujoco"
+
+    def __init__(
+        self,
+        desc: RobotDescription,
+        *,
+        timestep: float,
+        integrator: str | None = None,
+        model_path: str | Path | None = None,
+    ) -> None:
+        self.desc = desc
+        self.timestep = float(timestep)
+        self.integrator = integrator or "euler"
+        if self.integrator not in INTEGRATORS:
+            raise UsageError(f"mujoco: unknown integrator {self.integrator!r}; expected one of {', '.join(INTEGRATORS)}")
+        path = Path(model_path) if model_path is not None else model_paths(desc.name)[0]
+        if model_path is None and not path.exists():
+            self.model_path = "<generated from the description>"
+            self.model = mujoco.MjModel.from_xml_string(write_mjcf(desc))
+        else:
+            self.model_path = str(path)
+            try:
+                self.model = mujoco.MjModel.from_xml_path(str(path))
+            except ValueError as exc:
+                raise DescriptionError(str(path), "(file)", f"MuJoCo cannot load it: {exc}") from None
+        m = self.model
+        self._settings: dict[str, Setting] = {}
+        # Step size: the caller's, not the file's or MuJoCo's default.
+        m.opt.timestep = self.timestep
+        if self.timestep != _DEFAULT_TIMESTEP:
+            self._settings["timestep"] = {
+                "value": self.timestep,
+                "default": _DEFAULT_TIMESTEP,
+                "why": "the scenario's engine step; every engine uses the same one",
+            }
+        m.opt.integrator = INTEGRATORS[self.integrator]
+        if self.integrator != "euler":
+            self._settings["integrator"] = {
+                "value": self.integrator,
+                "default": "euler",
+                "why": "chosen by the caller",
+            }
+        # Energy is only computed with the enable flag; otherwise d.energy stays 0.
+        m.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_ENERGY)
+        self._settings["enable.energy"] = {
+            "value": True,
+            "default": False,
+            "why": "d.energy (T, U) is computed only with mjENBL_ENERGY; it stays zero otherwise",
+        }
+        g = tuple(float(x) for x in desc.gravity_values())
+        m.opt.gravity[:] = g
+        if g != _DEFAULT_GRAVITY:
+            self._settings["gravity"] = {"value": list(g), "default": list(_DEFAULT_GRAVITY), "why": "from the description"}
+        self._map_joints()
+        self.data = mujoco.MjData(m)
+        self._scratch = mujoco.MjData(m)  # answers mass_matrix/bias/energy without touching self.data
+        self._tau = np.zeros(self.n)
+        self._stepped = False
+        mujoco.mj_forward(m, self.data)
+
+    # ------------------------------------------------------------------ setup
+    def _map_joints(self) -> None:
+        """Find each description joint in the model by name; check types and extra joints."""
+        m = self.model
+        qadr, dadr = [], []
+        for i, j in enumerate(self.desc.joints):
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name)
+            if jid < 0:
+                raise DescriptionError(self.model_path, f"joint {j.name}", f"the description's joint {j.name!r} is missing from the model")
+            if int(m.jnt_type[jid]) != _JOINT_TYPE[j.kind]:
+                raise DescriptionError(
+                    self.model_path,
+                    f"joint {j.name}",
+                    f"expected a {'hinge' if j.kind == 'revolute' else 'slide'} joint for the {j.kind} joint, "
+                    f"got MuJoCo joint type {int(m.jnt_type[jid])}",
+                )
+            qadr.append(int(m.jnt_qposadr[jid]))
+            dadr.append(int(m.jnt_dofadr[jid]))
+        if m.njnt != self.desc.n:
+            names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, k) for k in range(m.njnt)}
+            extra = sorted(str(x) for x in names - {j.name for j in self.desc.joints})
+            raise DescriptionError(self.model_path, f"joint {extra[0] if extra else '?'}", "unknown joint: not in the description")
+        self._qadr = np.array(qadr)
+        self._dadr = np.array(dadr)
+        self._jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in self.desc.joints]
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.desc.n
+
+    # ------------------------------------------------------------------ simulation
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Set the state (rad, m, rad/s, m/s); the applied force is kept."""
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[self._qadr] = as_vector(q, self.n, "q")
+        d.qvel[self._dadr] = as_vector(qd, self.n, "qd")
+        d.qfrc_applied[self._dadr] = self._tau
+        mujoco.mj_forward(self.model, d)
+        self._stepped = False
+
+    def apply(self, tau: np.ndarray) -> None:
+        """Set the generalized force (N m, N); ``qfrc_applied`` persists across steps."""
+        self._tau = as_vector(tau, self.n, "tau")
+        self.data.qfrc_applied[self._dadr] = self._tau
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps of ``timestep`` s."""
+        for _ in range(int(n)):
+            mujoco.mj_step(self.model, self.data)
+        self._stepped = True
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of ``(q, qd)``."""
+        return self.data.qpos[self._qadr].copy(), self.data.qvel[self._dadr].copy()
+
+    def acceleration(self) -> np.ndarray | None:
+        """``d.qacc`` of the last step (computed at the state the step started from), or None before a step."""
+        return self.data.qacc[self._dadr].copy() if self._stepped else None
+
+    # ------------------------------------------------------------------ queries (scratch data)
+    def _at(self, q: np.ndarray, qd: np.ndarray) -> mujoco.MjData:
+        s = self._scratch
+        s.qpos[:] = 0.0
+        s.qvel[:] = 0.0
+        s.qfrc_applied[:] = 0.0
+        s.qpos[self._qadr] = as_vector(q, self.n, "q")
+        s.qvel[self._dadr] = as_vector(qd, self.n, "qd")
+        mujoco.mj_forward(self.model, s)
+        return s
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """``M(q)`` from ``mj_fullM``, (n, n)."""
+        s = self._at(q, np.zeros(self.n))
+        M = np.zeros((self.model.nv, self.model.nv))
+        mujoco.mj_fullM(self.model, s, M)
+        return M[np.ix_(self._dadr, self._dadr)].copy()
+
+    def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``qfrc_bias - qfrc_passive`` (Coriolis, centrifugal, gravity, damping), (n,)."""
+        s = self._at(q, qd)
+        return (s.qfrc_bias - s.qfrc_passive)[self._dadr].copy()
+
+    def energy(self, q: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
+        """MuJoCo's ``d.energy``: ``(T, U)``, J."""
+        s = self._at(q, qd)
+        return float(s.energy[1]), float(s.energy[0])
+
+    def body_inertials(self) -> dict[str, BodyInertial]:
+        """Mass, COM and inertia of each link in its body frame.
+
+        A massless link merged into its child's body has no MuJoCo body; it is
+        reported with zero mass and inertia.
+        """
+        m = self.model
+        out: dict[str, BodyInertial] = {}
+        for i, link in enumerate(self.desc.links):
+            jid = self._jid[i]
+            b = int(m.jnt_bodyid[jid])
+            last_joint = int(m.body_jntadr[b]) + int(m.body_jntnum[b]) - 1
+            if last_joint != jid:  # merged massless link: its joint sits in the child's body
+                out[link.name] = {"mass": 0.0, "com": np.zeros(3), "inertia": np.zeros((3, 3))}
+                continue
+            R = _quat_to_mat(m.body_iquat[b])
+            out[link.name] = {
+                "mass": float(m.body_mass[b]),
+                "com": m.body_ipos[b].copy(),
+                "inertia": R @ np.diag(m.body_inertia[b]) @ R.T,
+            }
+        return out
+
+    def info(self) -> dict[str, Any]:
+        """Engine name, version, integrator, timestep, model path and non-default settings."""
+        return {
+            "name": self.name,
+            "version": importlib.metadata.version("mujoco"),
+            "integrator": self.integrator,
+            "timestep": self.timestep,
+            "model_path": self.model_path,
+            "settings": {k: dict(v) for k, v in self._settings.items()},
+        }
+
+    def close(self) -> None:
+        """Drop the model and data."""
+        self.__dict__.pop("data", None)
+        self.__dict__.pop("_scratch", None)

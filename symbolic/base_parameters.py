@@ -1,0 +1,294 @@
+"""Base (identifiable) parameters by recursive symbolic grouping.
+
+The general rules of Gautier and Khalil (1990) are applied from the last link
+to the first:
+
+* **revolute joint j** — the part of link ``j`` that is symmetric about ``z_j``
+  (inertia ``YYj (I - z z^T)``, first moment ``MZj z``, mass ``Mj`` at the
+  origin) moves exactly like link ``j-1``.  It is removed from link ``j``
+  (``XXRj = XXj - YYj``, ``YYj = MZj = Mj = 0``) and added to link ``j-1``
+  through the rigid-body transformation of its parameters;
+* **prismatic joint j** — the whole inertia tensor of link ``j`` rotates with
+  link ``j-1`` and is added to it (rotated, without the parallel-axis term);
+* **link 1** — what would go to the fixed base has no effect.
+
+The special rules for the first joints (axes parallel to each other and to
+gravity) are the parameters whose regressor column is then identically zero;
+they are found numerically and dropped.  Any dependency left after that is
+grouped numerically and flagged.  Finally the rank of the stacked standard
+regressor (numeric Newton–Euler, QR) must equal the number of base inertial
+parameters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+import sympy as sp
+
+from symbolic.description import RobotDescription
+from symbolic.kinematics import local_transform
+from symbolic.rnea import NumericChain, random_states
+from symbolic.standard_parameters import KINDS, LinkParameters, standard_parameter_names, standard_parameters
+
+
+@dataclass(frozen=True)
+class BaseParameter:
+    """One base parameter.
+
+    Attributes
+    ----------
+    name : str
+        Khalil's notation: ``ZZR1`` for a regrouped ``ZZ1``, ``MX4`` if unchanged.
+    standard : str
+        The standard parameter whose regressor column it takes (``ZZ1``).
+    expression : sympy.Expr
+        Its expression in the physical parameters.
+    value : float
+        Its numeric value, SI units.
+    kind : str
+        ``"inertial"`` or ``"friction"``.
+    """
+
+    name: str
+    standard: str
+    expression: sp.Expr
+    value: float
+    kind: str
+
+
+@dataclass(frozen=True)
+class BaseParameterSet:
+    """The base parameters of a description and how they were found.
+
+    Attributes
+    ----------
+    parameters : tuple of BaseParameter
+        In chain order, friction last.
+    rank : int
+        Numerical rank of the stacked standard inertial regressor (QR) over the
+        parameters the zero pattern leaves; equals the number of base inertial
+        parameters when the derivation is right.
+    rank_general : int
+        The same rank over all ten parameters per link (no zero pattern).
+    eliminated : dict
+        Standard parameter -> why it is not a base parameter.
+    numeric_groupings : tuple of str
+        Dependencies that no symbolic rule explained (grouped numerically).
+    reproduction_error : float
+        Max relative difference between the full model and the model in base
+        parameters over the check states (numeric Newton–Euler).
+    """
+
+    parameters: tuple[BaseParameter, ...]
+    rank: int
+    rank_general: int
+    eliminated: dict[str, str] = field(default_factory=dict)
+    numeric_groupings: tuple[str, ...] = ()
+    reproduction_error: float = float("nan")
+    n_check_states: int = 0
+
+    @property
+    def names(self) -> list[str]:
+        """Base parameter names."""
+        return [p.name for p in self.parameters]
+
+    @property
+    def values(self) -> np.ndarray:
+        """Numeric values, shape (n_base,)."""
+        return np.array([p.value for p in self.parameters])
+
+    @property
+    def n_inertial(self) -> int:
+        """Number of base inertial parameters."""
+        return sum(p.kind == "inertial" for p in self.parameters)
+
+
+def _transfer(
+    target: LinkParameters, R: sp.Matrix, p: sp.Matrix, J: sp.Matrix, S: sp.Matrix, m: sp.Expr, *, parallel_axis: bool
+) -> LinkParameters:
+    """Add a body (inertia J about its origin, first moment S, mass m) to ``target``.
+
+    The body's frame has rotation ``R`` and origin ``p`` in the target frame.
+    """
+    RS = R * S
+    Jn = R * J * R.T
+    if parallel_axis:
+        pp = (p.T * p)[0]
+        Jn = Jn + m * (pp * sp.eye(3) - p * p.T) + 2 * (p.T * RS)[0] * sp.eye(3) - p * RS.T - RS * p.T
+        MS = target.MS + m * p + RS
+        M = target.M + m
+    else:
+        MS, M = target.MS, target.M
+    expand = lambda e: sp.expand(e)  # noqa: E731
+    return LinkParameters(
+        J=(target.J + Jn).applyfunc(expand), MS=MS.applyfunc(expand), M=expand(M)
+    )
+
+
+def group_symbolically(desc: RobotDescription) -> tuple[dict[str, sp.Expr], dict[str, str]]:
+    """Apply the general grouping rules.
+
+    Returns
+    -------
+    grouped : dict
+        Every standard inertial parameter -> its grouped expression (0 if removed).
+    eliminated : dict
+        Removed parameter -> reason.
+    """
+    std = standard_parameters(desc)
+    n = desc.n
+    links = [LinkParameters.from_dict(std, j) for j in range(1, n + 1)]
+    eliminated: dict[str, str] = {}
+    zero3 = sp.zeros(3, 3)
+    for j in range(n, 0, -1):
+        lp = links[j - 1]
+        joint = desc.joints[j - 1]
+        if joint.kind == "revolute":
+            yy = lp.J[1, 1]
+            Jt = sp.diag(yy, yy, 0)
+            St = sp.Matrix([0, 0, lp.MS[2]])
+            mt = lp.M
+            Jrest = lp.J - Jt
+            links[j - 1] = LinkParameters(J=Jrest.applyfunc(sp.expand), MS=sp.Matrix([lp.MS[0], lp.MS[1], 0]), M=sp.Integer(0))
+            moved = [f"YY{j}", f"MZ{j}", f"M{j}"]
+        else:
+            Jt, St, mt = lp.J, sp.zeros(3, 1), sp.Integer(0)
+            links[j - 1] = LinkParameters(J=zero3, MS=lp.MS, M=lp.M)
+            moved = [f"{k}{j}" for k in ("XX", "XY", "XZ", "YY", "YZ", "ZZ")]
+        for name in moved:
+            eliminated[name] = f"grouped into link {j - 1}" if j > 1 else "no effect (acts on the fixed base)"
+        if j > 1:
+            R, p = local_transform(desc, j - 1, sp.Integer(0))
+            links[j - 2] = _transfer(links[j - 2], R, p, Jt, St, mt, parallel_axis=joint.kind == "revolute")
+    grouped: dict[str, sp.Expr] = {}
+    for j, lp in enumerate(links, start=1):
+        grouped.update(lp.as_dict(j))
+    return grouped, eliminated
+
+
+def _numerical_rank(Y: np.ndarray) -> int:
+    """Rank by QR with column pivoting, relative tolerance 1e-9."""
+    if Y.shape[1] == 0:
+        return 0
+    _, R, _ = scipy.linalg.qr(Y, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    return int((d > 1e-9 * d[0]).sum()) if d.size and d[0] > 0 else 0
+
+
+def _base_name(std_name: str, changed: bool) -> str:
+    kind = std_name.rstrip("0123456789")
+    idx = std_name[len(kind) :]
+    return f"{kind}R{idx}" if changed else std_name
+
+
+def derive_base_parameters(desc: RobotDescription, *, check_states: int = 1000, seed: int = 7) -> BaseParameterSet:
+    """Derive, confirm and check the base parameters of ``desc``.
+
+    Parameters
+    ----------
+    desc : RobotDescription
+        The robot.
+    check_states : int
+        Random states at which the model in base parameters must reproduce
+        the full model.
+    seed : int
+        Seed of the random states.
+    """
+    n = desc.n
+    std = standard_parameters(desc)
+    grouped, eliminated = group_symbolically(desc)
+    names = standard_parameter_names(n)
+    sub = desc.substitution()
+    std_values = np.array([float(std[k].xreplace(sub)) for k in names])
+
+    chain = NumericChain(desc)
+    count = max(20, 3 * len(names) // max(1, n) + 10)
+    q, qd, qdd = random_states(n, count, seed)
+    Y = np.vstack([chain.regressor(q[k], qd[k], qdd[k]) for k in range(count)])
+    col_scale = np.linalg.norm(Y, axis=0)
+    top = float(col_scale.max())
+    # numerical rank by QR with column pivoting, over the parameters that the
+    # zero pattern leaves (and over all of them, for the general structure)
+    nonzero = [k for k, name in enumerate(names) if sp.expand(std[name]) != 0]
+    rank = _numerical_rank(Y[:, nonzero])
+    rank_general = _numerical_rank(Y)
+
+    candidates: list[str] = []
+    for k, name in enumerate(names):
+        expr = grouped[name]
+        if name in eliminated:
+            continue
+        if expr == 0:
+            eliminated[name] = "zero (zero pattern)"
+            continue
+        if col_scale[k] <= 1e-10 * top:
+            eliminated[name] = "no effect (its regressor column is zero)"
+            continue
+        candidates.append(name)
+
+    numeric_groupings: list[str] = []
+    idx = [names.index(c) for c in candidates]
+    Yc = Y[:, idx] / col_scale[idx]
+    _, Rc, piv = scipy.linalg.qr(Yc, mode="economic", pivoting=True)
+    dc = np.abs(np.diag(Rc))
+    rc = int((dc > 1e-9 * dc[0]).sum()) if len(dc) else 0
+    if rc < len(candidates):
+        keep = sorted(piv[:rc])
+        drop = sorted(piv[rc:])
+        Yk = Y[:, [idx[k] for k in keep]]
+        for dk in drop:
+            coef, *_ = np.linalg.lstsq(Yk, Y[:, idx[dk]], rcond=None)
+            dname = candidates[dk]
+            for ck, kk in zip(coef, keep):
+                if abs(ck) > 1e-12:
+                    cs = sp.nsimplify(ck, rational=False, tolerance=1e-12)
+                    grouped[candidates[kk]] = sp.expand(grouped[candidates[kk]] + cs * grouped[dname])
+            eliminated[dname] = "grouped numerically: no symbolic rule explained this dependency"
+            numeric_groupings.append(dname)
+        candidates = [candidates[k] for k in keep]
+
+    params: list[BaseParameter] = []
+    for name in candidates:
+        expr = sp.expand(grouped[name])
+        changed = sp.expand(expr - std[name]) != 0
+        params.append(
+            BaseParameter(
+                name=_base_name(name, changed),
+                standard=name,
+                expression=expr,
+                value=float(expr.xreplace(sub)),
+                kind="inertial",
+            )
+        )
+    for j, joint in enumerate(desc.joints, start=1):
+        if joint.friction != 0:
+            params.append(
+                BaseParameter(name=f"V{j}", standard=f"V{j}", expression=joint.friction, value=desc.value(joint.friction), kind="friction")
+            )
+        else:
+            eliminated[f"V{j}"] = "zero (zero pattern)"
+
+    # reproduce the full model with the base parameters (numeric Newton-Euler)
+    p_base = np.zeros(len(names))
+    for bp in params:
+        if bp.kind == "inertial":
+            p_base[names.index(bp.standard)] = bp.value
+    qc, qdc, qddc = random_states(n, check_states, seed + 1)
+    worst = 0.0
+    for k in range(check_states):
+        Yk = chain.regressor(qc[k], qdc[k], qddc[k])
+        full = Yk @ std_values
+        base = Yk @ p_base
+        worst = max(worst, float(np.abs(full - base).max() / max(np.abs(full).max(), 1e-300)))
+    return BaseParameterSet(
+        parameters=tuple(params),
+        rank=rank,
+        rank_general=rank_general,
+        eliminated=eliminated,
+        numeric_groupings=tuple(numeric_groupings),
+        reproduction_error=worst,
+        n_check_states=check_states,
+    )

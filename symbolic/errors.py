@@ -1,0 +1,65 @@
+"""The one exception hierarchy of xval.
+
+Every error a user can cause derives from :class:`XvalError`.  The command
+line catches ``XvalError`` and prints its message without a traceback; the
+``exit_code`` attribute says which exit status the CLI uses (2 for bad input
+or usage, 1 for a discrepancy).
+"""
+
+from __future__ import annotations
+
+
+class XvalError(Exception):
+    """Base class of every error xval reports to a user."""
+
+    exit_code: int = 2
+
+
+class DescriptionError(XvalError):
+    """A robot description (TOML) or an engine model file is malformed.
+
+    Parameters
+    ----------
+    file : str
+        The file that was read.
+    field : str
+        The dotted path of the offending field, e.g. ``links[2].inertia``.
+    expected : str
+        What was expected there, phrased as the fix.
+    """
+
+    def __init__(self, file: str, field: str, expected: str) -> None:
+        self.file = str(file)
+        self.field = field
+        self.expected = expected
+        super().__init__(f"{self.file}: field '{field}': {expected}")
+
+
+class EngineUnavailable(XvalError):
+    """A physics engine is not installed or failed to import."""
+
+    def __init__(self, engine: str, reason: str, install: str) -> None:
+        self.engine = engine
+        self.reason = reason
+        self.install = install
+        super().__init__(f"engine '{engine}' is unavailable ({reason}); install it with: {install}")
+
+
+class EngineDiverged(XvalError):
+    """A simulation produced NaN or left its state bounds."""
+
+    exit_code = 1
+
+    def __init__(self, engine: str, t: float, reason: str) -> None:
+        self.engine = engine
+        self.t = float(t)
+        self.reason = reason
+        super().__init__(f"engine '{engine}' diverged at t = {t:.6g} s: {reason}")
+
+
+class CacheError(XvalError):
+    """A cache entry is corrupt; callers rebuild it."""
+
+
+class UsageError(XvalError):
+    """A command-line argument is invalid."""
