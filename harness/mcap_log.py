@@ -41,7 +41,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.records import Chunk, DataEnd, Footer, Message
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
 from harness.results import RunResult, Trajectory
 from symbolic.kinematics import numeric_chain
@@ -142,7 +142,7 @@ OWN_SCHEMAS: dict[str, dict[str, Any]] = {
 def _schema_bytes(name: str) -> bytes:
     """The registered schema text: the official Foxglove file, or our own schema as JSON."""
     if name in _FOXGLOVE_FILES:
-        return resources.files("harness").joinpath("mcap_schemas", _FOXGLOVE_FILES[name]).read_bytes()
+        return resources.files("harness").joinpath("mcap_schemas").joinpath(_FOXGLOVE_FILES[name]).read_bytes()
     return json.dumps(OWN_SCHEMAS[name], sort_keys=True).encode()
 
 
@@ -334,6 +334,9 @@ def _scene(desc: Any, sim: str, frames: list[str], ns: int) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- writing
 
+#: One reusable C-accelerated encoder: compact, repr-exact floats, refuses NaN/inf.
+_ENCODE = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circular=False).encode
+
 
 def _sim_messages(
     run: RunResult, desc: Any, chain: list, joint_names: list[str], ref: Trajectory | None, reference: str,
@@ -342,7 +345,9 @@ def _sim_messages(
     """Channels ``(topic, schema)`` and messages ``(log_time, topic, data)`` of one run."""
     sim, tr = run.simulator, run.trajectory
     assert tr is not None
-    dumps = json.dumps
+    if not sim or "/" in sim or sim == "world":
+        raise ValueError(f"simulator name {sim!r} cannot name MCAP topics and frames")
+    dumps = _ENCODE
     t = np.asarray(tr.t, float)
     K1, n = t.shape[0], tr.n
     x = np.asarray(tr.x, float)[:K1]
@@ -375,7 +380,7 @@ def _sim_messages(
                     if math.isfinite(v):
                         d[key] = v
                 joints.append(d)
-        msgs.append((ns[k], js, dumps({"timestamp": stamps[k], "t": tl[k], "joints": joints}, allow_nan=False).encode()))
+        msgs.append((ns[k], js, dumps({"timestamp": stamps[k], "t": tl[k], "joints": joints}).encode()))
 
     # fine joint states ---------------------------------------------------------------------
     if engine_steps and tr.fine_t is not None and tr.fine_x is not None:
@@ -394,7 +399,7 @@ def _sim_messages(
                 if math.isfinite(fl[k][n + j]):
                     d["velocity"] = fl[k][n + j]
                 joints.append(d)
-            msgs.append((nk, jf, dumps({"timestamp": _stamp(nk), "t": tk, "joints": joints}, allow_nan=False).encode()))
+            msgs.append((nk, jf, dumps({"timestamp": _stamp(nk), "t": tk, "joints": joints}).encode()))
 
     # tf + scene ------------------------------------------------------------------------------
     frames = [f"{sim}/{link.name}" for link in desc.links]
@@ -422,10 +427,10 @@ def _sim_messages(
                     "rotation": {"x": r[0], "y": r[1], "z": r[2], "w": r[3]},
                 }
             )
-        msgs.append((ns[k], tf, dumps({"transforms": transforms}, allow_nan=False).encode()))
+        msgs.append((ns[k], tf, dumps({"transforms": transforms}).encode()))
     sc = topic + "scene"
     channels.append((sc, "foxglove.SceneUpdate"))
-    msgs.append((ns[0], sc, dumps(_scene(desc, sim, frames, ns[0]), allow_nan=False).encode()))
+    msgs.append((ns[0], sc, dumps(_scene(desc, sim, frames, ns[0])).encode()))
 
     # controller ---------------------------------------------------------------------------------
     ct = topic + "controller"
@@ -434,7 +439,7 @@ def _sim_messages(
     dxl = _rows(x - op[: x.shape[1]])
     ulr = _rows(u)
     for k in range(K1):
-        msgs.append((ns[k], ct, dumps({"timestamp": stamps[k], "t": tl[k], "u": ulr[k], "dx": dxl[k]}, allow_nan=False).encode()))
+        msgs.append((ns[k], ct, dumps({"timestamp": stamps[k], "t": tl[k], "u": ulr[k], "dx": dxl[k]}).encode()))
 
     # energy -------------------------------------------------------------------------------------
     en = topic + "energy"
@@ -462,7 +467,6 @@ def _sim_messages(
                 dumps(
                     {"timestamp": stamps[k], "t": tl[k], "H": Hl[k], "W": Wl[k], "dH": dHl[k], "residual": rl[k],
                      "W_total": Wtl[k], "drift": drl[k], "T": Tl[k], "U": Ul[k], "T_plus_U": TUl[k]},
-                    allow_nan=False,
                 ).encode(),
             )
         )
@@ -471,7 +475,9 @@ def _sim_messages(
     if ref is not None and sim != reference:
         rt = np.asarray(ref.t, float)
         m = min(K1, rt.shape[0], ref.x.shape[0])
-        same = np.flatnonzero(t[:m] == rt[:m])
+        # Same control instants, index by index, over the common prefix (a partial run is
+        # compared as far as it got); any other grid would need interpolation: skipped.
+        same = np.arange(m) if m and np.array_equal(t[:m], rt[:m]) else np.arange(0)
         if same.size:
             er = topic + "error"
             channels.append((er, "xval.Error"))
@@ -484,7 +490,7 @@ def _sim_messages(
             for row, k in enumerate(same.tolist()):
                 msgs.append(
                     (ns[k], er, dumps({"timestamp": stamps[k], "t": tl[k], "reference": reference, "q": eql[row],
-                                       "qd": eqdl[row], "q_norm": nql[row], "qd_norm": nqdl[row]}, allow_nan=False).encode())
+                                       "qd": eqdl[row], "q_norm": nql[row], "qd_norm": nqdl[row]}).encode())
                 )
     return channels, msgs
 
@@ -589,8 +595,18 @@ def write_scenario_mcap(
         # stable sort: same instant → simulators in run order, topics in the order above
         messages.sort(key=lambda m: m[0])
 
+        # mcap-python writes a zero-length SummaryOffset for every enabled but empty summary
+        # group, which `pymcap-cli doctor` reports as an error: enable only non-empty groups.
+        index = IndexType.METADATA
+        if messages:
+            index |= IndexType.CHUNK | IndexType.MESSAGE
+        if attachments:
+            index |= IndexType.ATTACHMENT
         f = open(tmp, "wb")
-        w = Writer(f, compression=COMPRESSION, enable_data_crcs=True)
+        w = Writer(
+            f, compression=COMPRESSION, index_types=index, repeat_channels=bool(channels),
+            repeat_schemas=bool(channels), enable_data_crcs=True,
+        )
         w.start(profile=PROFILE, library=f"xval-harness/{_version()}; {LIBRARY_IDENTIFIER}")
         schema_ids: dict[str, int] = {}
         channel_ids: dict[str, int] = {}
@@ -709,7 +725,7 @@ def summarize(path: str | os.PathLike[str]) -> dict[str, Any]:
             else:
                 if summary.statistics is None:
                     problems.append("no statistics record")
-                if not summary.chunk_indexes:
+                if not summary.chunk_indexes and (summary.statistics is None or summary.statistics.message_count):
                     problems.append("no chunk indexes")
                 for ch in summary.channels.values():
                     sch = summary.schemas.get(ch.schema_id)

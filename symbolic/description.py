@@ -230,7 +230,10 @@ class _Reader:
     def number(self, value: Any, fieldname: str) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(fieldname, f"expected a number, got {type(value).__name__} {value!r}")
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # a TOML integer beyond the float range
+            raise self.fail(fieldname, f"expected a magnitude between {TINY:g} and {HUGE:g} in SI units (or exactly 0)") from None
         self.check_finite(v, fieldname)
         return v
 

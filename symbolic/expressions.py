@@ -120,8 +120,11 @@ def parse_formula(text: str, symbols: Mapping[str, sp.Symbol]) -> sp.Expr:
             )
         if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
             left, right = build(node.left), build(node.right)
-            if isinstance(node.op, ast.Pow) and not (right.is_number and abs(float(right)) <= 16):
+            if isinstance(node.op, ast.Pow) and not (right.is_number and right.is_extended_real and abs(float(right)) <= 16):
                 raise ExpressionProblem("exponents must be numbers of magnitude at most 16")
+            if isinstance(node.op, ast.Pow) and left.is_Rational and max(abs(left.p), abs(left.q)).bit_length() * abs(float(right)) > 4096:
+                # exact rational powers cost time and memory like their size: ((10**16)**16)**16... never ends
+                raise ExpressionProblem("the formula gives a number too large to represent")
             if isinstance(node.op, ast.Div) and right == 0:
                 raise ExpressionProblem("division by zero")
             return _BINOPS[type(node.op)](left, right)

@@ -1,0 +1,578 @@
+"""Static cross-check: each engine's M, C qd, G, energy and body inertials against the symbolic model.
+
+:func:`run_check` draws ``n_states`` seeded random states (``q`` uniform in
+[-pi, pi], ``qd`` ~ N(0, 1)) and, for every engine, compares at each state
+
+* ``M``    : ``M(q)``;
+* ``C qd`` : ``bias(q, qd) - bias(q, 0)`` (velocity terms, viscous friction included),
+  relative to ``max(|C qd|, |bias|, |G|)`` at the state: it is the difference
+  of two queries, so its roundoff scales with the larger of them;
+* ``G``    : ``bias(q, 0)``;
+* ``T``, ``U``: kinetic and (absolute) potential energy, relative to ``|T| + |U|``;
+
+with the compiled symbolic model (its batch functions), as the maximum over
+states of ``max|engine - symbolic| / max|symbolic|`` per state (for M, G).  It then reads
+each link's mass, centre of mass and inertia back from the engine
+(``body_inertials()``) and compares them with the description, relative to
+the larger of the two magnitudes.  An engine passes when every figure is at
+most ``tol``; otherwise its verdict names the terms that are off and the
+bodies (and quantities) the read-back shows to be wrong.
+
+An engine that cannot be imported is reported as unavailable with its install
+command; it fails the check only when ``CI=true`` in the environment.
+
+``urdf`` / ``mjcf`` check a user's own model file (joints mapped by name)
+against the description: DART and Bullet load the URDF, MuJoCo the MJCF.  A
+file that an engine cannot load raises :class:`~symbolic.errors.DescriptionError`.
+
+Run as ``python -m harness.check [DESCRIPTION] [--urdf FILE] [--mjcf FILE]``
+(exit 0 when the check passes, 1 when it fails, 2 on bad input).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness.engines import ENGINES, open_engine
+from symbolic.description import RobotDescription, load_description
+from symbolic.errors import DescriptionError, EngineUnavailable, XvalError
+from symbolic.model import load_model
+
+#: Terms compared at every state, in table order.
+TERMS: tuple[str, ...] = ("M", "C qd", "G", "T", "U")
+#: Read-back quantities per body.
+QUANTITIES: tuple[str, ...] = ("mass", "com", "inertia")
+#: Engines that load each model format.
+URDF_ENGINES: tuple[str, ...] = ("dart", "bullet")
+MJCF_ENGINES: tuple[str, ...] = ("mujoco",)
+
+_QUERY_TIMESTEP = 1.0e-3  # s; the static queries do not depend on it
+
+
+@dataclass
+class BodyCheck:
+    """Read-back of one link: relative differences and the values compared.
+
+    ``mass``, ``com``, ``inertia`` are ``max|engine - description|`` divided by
+    the larger magnitude of the two (0 when both are zero).
+    """
+
+    body: str
+    mass: float
+    com: float
+    inertia: float
+    expected: dict[str, Any]
+    got: dict[str, Any]
+
+    def off(self, tol: float) -> list[str]:
+        """The quantities whose difference exceeds ``tol``."""
+        return [k for k in QUANTITIES if not getattr(self, k) <= tol]
+
+
+@dataclass
+class EngineCheck:
+    """The check of one engine.
+
+    Attributes
+    ----------
+    engine : str
+        Engine name.
+    available : bool
+        False when the engine could not be imported (then only ``reason`` and
+        ``install`` are meaningful).
+    ok : bool or None
+        Every figure at most the tolerance; None when unavailable.
+    verdict : str
+        ``"ok"``, ``"off: ..."`` naming the terms and bodies, or ``"unavailable: ..."``.
+    errors : dict
+        Term (:data:`TERMS`) -> maximum relative difference over the states.
+    worst_state : dict
+        Term -> index of the state where that maximum occurs.
+    n_energy_states : int
+        Number of states the energy was compared on (the first ones).
+    bodies : list of BodyCheck
+        Read-back per link, in description order.
+    off_terms : list of str
+        Terms above the tolerance.
+    off_bodies : list of dict
+        ``{"body", "quantity", "rel", "expected", "got"}`` for every read-back above the tolerance.
+    model_path : str
+        The model file the engine loaded.
+    info : dict
+        The adapter's ``info()``.
+    load_output : str
+        What the engine printed while loading (DART's zero-mass notices, Bullet's banner).
+    time_s : float
+        Wall time of this engine's part of the check (loading included), s.
+    """
+
+    engine: str
+    available: bool
+    ok: bool | None
+    verdict: str
+    errors: dict[str, float] = field(default_factory=dict)
+    worst_state: dict[str, int] = field(default_factory=dict)
+    n_energy_states: int = 0
+    bodies: list[BodyCheck] = field(default_factory=list)
+    off_terms: list[str] = field(default_factory=list)
+    off_bodies: list[dict[str, Any]] = field(default_factory=list)
+    model_path: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+    load_output: str = ""
+    time_s: float = 0.0
+    reason: str = ""
+    install: str = ""
+
+    @property
+    def max_error(self) -> float:
+        """The largest figure (terms and read-back), or nan when unavailable."""
+        if not self.available:
+            return math.nan
+        vals = list(self.errors.values()) + [getattr(b, k) for b in self.bodies for k in QUANTITIES]
+        return max(vals) if vals else 0.0
+
+
+@dataclass
+class CheckResult:
+    """Outcome of :func:`run_check`.
+
+    ``ok`` is True when every available engine passed and no engine is
+    missing on CI (``CI=true``).
+    """
+
+    description: str
+    robot: str
+    n_states: int
+    seed: int
+    tol: float
+    engines: dict[str, EngineCheck]
+    ok: bool
+    ci: bool
+    symbolic_backend: str
+    notes: list[str] = field(default_factory=list)
+    time_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serializable copy (numpy arrays as lists, inf/nan as strings)."""
+        return _jsonable(asdict(self))
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else str(v)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+# ---------------------------------------------------------------------- helpers
+@contextlib.contextmanager
+def _captured_fds() -> Iterator[list[str]]:
+    """Collect what C/C++ code prints on fds 1 and 2 (engine load notices) instead of the terminal."""
+    out: list[str] = []
+    try:
+        libc: Any = ctypes.CDLL(None)
+    except OSError:  # pragma: no cover - no libc handle: do not capture
+        yield out
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        try:
+            os.dup2(tmp.fileno(), 1)
+            os.dup2(tmp.fileno(), 2)
+            yield out
+        finally:
+            libc.fflush(None)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            tmp.seek(0)
+            out.append(tmp.read().decode("utf-8", "replace"))
+
+
+def _rel_rows(got: np.ndarray, ref: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
+    """Per state ``max|got - ref| / max|ref|`` (or ``/ scale``) over all but the first axis (0/0 = 0)."""
+    k = got.shape[0]
+    d = np.abs(got - ref).reshape(k, -1).max(axis=1)
+    s = np.abs(ref).reshape(k, -1).max(axis=1) if scale is None else scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(s > 0, d / np.where(s > 0, s, 1.0), np.where(d > 0, np.inf, 0.0))
+    return r
+
+
+def _rel_pair(got: Any, ref: Any) -> float:
+    """``max|got - ref| / max(max|got|, max|ref|)``, 0 when both are zero."""
+    g = np.asarray(got, dtype=float)
+    r = np.asarray(ref, dtype=float)
+    d = float(np.abs(g - r).max())
+    s = max(float(np.abs(g).max()), float(np.abs(r).max()))
+    return 0.0 if d == 0.0 else (d / s if s > 0 else math.inf)
+
+
+def states(n: int, n_states: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The check's states: ``Q`` uniform in [-pi, pi], ``QD`` ~ N(0, 1), each (n_states, n)."""
+    rng = np.random.default_rng(seed)
+    Q = rng.uniform(-np.pi, np.pi, (n_states, n))
+    QD = rng.standard_normal((n_states, n))
+    return Q, QD
+
+
+def _model_path(engine: str, urdf: str | Path | None, mjcf: str | Path | None) -> Path | None:
+    if engine in URDF_ENGINES and urdf is not None:
+        return Path(urdf)
+    if engine in MJCF_ENGINES and mjcf is not None:
+        return Path(mjcf)
+    return None
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.1e}" if math.isfinite(x) else str(x)
+
+
+# ---------------------------------------------------------------------- per engine
+def _check_engine(
+    name: str,
+    desc: RobotDescription,
+    model_path: Path | None,
+    Q: np.ndarray,
+    QD: np.ndarray,
+    ref: dict[str, np.ndarray],
+    tol: float,
+    n_energy: int,
+) -> EngineCheck:
+    t0 = time.perf_counter()
+    try:
+        with _captured_fds() as printed:
+            try:
+                eng = open_engine(name, desc, timestep=_QUERY_TIMESTEP, model_path=model_path)
+            except XvalError:
+                raise
+            except Exception as exc:  # e.g. pybullet.error "Cannot load URDF file."
+                where = str(model_path) if model_path is not None else f"{name} default model"
+                raise DescriptionError(where, "(file)", f"{name} cannot load it: {type(exc).__name__}: {exc}") from exc
+    except EngineUnavailable as exc:
+        return EngineCheck(
+            engine=name,
+            available=False,
+            ok=None,
+            verdict=f"unavailable: {exc.reason}",
+            reason=exc.reason,
+            install=exc.install,
+            time_s=time.perf_counter() - t0,
+        )
+    try:
+        K, n = Q.shape
+        M = np.empty((K, n, n))
+        F = np.empty((K, n))
+        G = np.empty((K, n))
+        E = np.empty((n_energy, 2))
+        zero = np.zeros(n)
+        for k in range(K):
+            q = Q[k]
+            M[k] = eng.mass_matrix(q)
+            F[k] = eng.bias(q, QD[k])
+            G[k] = eng.bias(q, zero)
+            if k < n_energy:
+                E[k] = eng.energy(q, QD[k])
+        inertials = eng.body_inertials()
+        info = eng.info()
+    finally:
+        eng.close()
+
+    errors: dict[str, float] = {}
+    worst: dict[str, int] = {}
+    per_state = {
+        "M": _rel_rows(M, ref["M"]),
+        # C qd is the difference of two queries: its roundoff scales with the larger of them, not with C qd
+        # itself (which nearly vanishes at some states), so it is measured against max(|C qd|, |bias|, |G|).
+        "C qd": _rel_rows(F - G, ref["Cqd"], ref["Cqd_scale"]),
+        "G": _rel_rows(G, ref["G"]),
+    }
+    scale = np.abs(ref["E"][:n_energy, 0]) + np.abs(ref["E"][:n_energy, 1])
+    scale = np.where(scale > 0, scale, 1.0)
+    per_state["T"] = np.abs(E[:, 0] - ref["E"][:n_energy, 0]) / scale
+    per_state["U"] = np.abs(E[:, 1] - ref["E"][:n_energy, 1]) / scale
+    for term in TERMS:
+        r = per_state[term]
+        if r.size == 0:
+            errors[term] = 0.0
+            worst[term] = -1
+            continue
+        r = np.where(np.isnan(r), np.inf, r)  # a NaN from the engine is a failure, not a pass
+        worst[term] = int(np.argmax(r))
+        errors[term] = float(r[worst[term]])
+
+    bodies: list[BodyCheck] = []
+    off_bodies: list[dict[str, Any]] = []
+    for i, link in enumerate(desc.links):
+        exp = {"mass": desc.link_mass(i), "com": desc.link_com(i), "inertia": desc.link_inertia(i)}
+        if link.name not in inertials:
+            got = {"mass": math.nan, "com": np.full(3, math.nan), "inertia": np.full((3, 3), math.nan)}
+            b = BodyCheck(link.name, math.inf, math.inf, math.inf, exp, got)
+        else:
+            got = dict(inertials[link.name])
+            b = BodyCheck(
+                link.name,
+                mass=_rel_pair(got["mass"], exp["mass"]),
+                com=_rel_pair(got["com"], exp["com"]),
+                inertia=_rel_pair(got["inertia"], exp["inertia"]),
+                expected=exp,
+                got={"mass": float(got["mass"]), "com": np.asarray(got["com"]), "inertia": np.asarray(got["inertia"])},
+            )
+        bodies.append(b)
+        for qty in b.off(tol):
+            off_bodies.append(
+                {"body": link.name, "quantity": qty, "rel": getattr(b, qty), "expected": exp[qty], "got": b.got[qty]}
+            )
+
+    off_terms = [t for t in TERMS if not errors[t] <= tol]
+    ok = not off_terms and not off_bodies
+    if ok:
+        verdict = "ok"
+    else:
+        parts = []
+        if off_terms:
+            parts.append(", ".join(off_terms) + (" is" if len(off_terms) == 1 else " are") + " off")
+        if off_bodies:
+            by_body: dict[str, list[str]] = {}
+            for ob in off_bodies:
+                by_body.setdefault(ob["body"], []).append(ob["quantity"])
+            parts.append("read-back: " + "; ".join(f"body {b} {', '.join(q)} differs" for b, q in by_body.items()))
+        elif off_terms:
+            parts.append("read-back matches the description (the difference is in the engine's dynamics or the model's joints)")
+        verdict = "off: " + "; ".join(parts)
+    return EngineCheck(
+        engine=name,
+        available=True,
+        ok=ok,
+        verdict=verdict,
+        errors=errors,
+        worst_state=worst,
+        n_energy_states=n_energy,
+        bodies=bodies,
+        off_terms=off_terms,
+        off_bodies=off_bodies,
+        model_path=str(info.get("model_path", model_path or "")),
+        info=info,
+        load_output="".join(printed),
+        time_s=time.perf_counter() - t0,
+    )
+
+
+# ---------------------------------------------------------------------- entry point
+def run_check(
+    desc_path: str | Path,
+    *,
+    engines: Sequence[str] | None = None,
+    n_states: int = 1000,
+    seed: int = 0,
+    tol: float = 1e-12,
+    urdf: str | Path | None = None,
+    mjcf: str | Path | None = None,
+    n_energy_states: int | None = None,
+) -> CheckResult:
+    """Cross-check each engine's static dynamics and inertials against the symbolic model.
+
+    Parameters
+    ----------
+    desc_path : str or Path
+        The robot description (TOML).
+    engines : sequence of str, optional
+        Engines to check.  Default: all of :data:`~harness.engines.ENGINES`,
+        or, when ``urdf`` / ``mjcf`` is given, only the engines that load
+        the given file(s) (DART and Bullet for a URDF, MuJoCo for an MJCF).
+    n_states : int
+        Number of random states.
+    seed : int
+        Seed of the state generator (:func:`states`).
+    tol : float
+        Largest relative difference accepted for every figure.
+    urdf, mjcf : str or Path, optional
+        A user's model file to check instead of the committed one.
+    n_energy_states : int, optional
+        Compare the energy on the first this many states only (default all;
+        Bullet's energy from link states costs ~0.4 ms per state).
+
+    Raises
+    ------
+    DescriptionError
+        When the description or a model file is malformed, missing, or lacks
+        a description joint.
+    """
+    t0 = time.perf_counter()
+    desc_path = Path(desc_path)
+    desc = load_description(desc_path)
+    for p in (urdf, mjcf):
+        if p is not None and not Path(p).is_file():
+            raise DescriptionError(str(p), "(file)", "an existing model file")
+    if engines is None:
+        if urdf is None and mjcf is None:
+            engines = ENGINES
+        else:
+            engines = tuple(e for e in ENGINES if (e in URDF_ENGINES and urdf) or (e in MJCF_ENGINES and mjcf))
+    unknown = [e for e in engines if e not in ENGINES]
+    if unknown:
+        raise ValueError(f"unknown engine {unknown[0]!r}; expected one of {', '.join(ENGINES)}")
+    n_states = int(n_states)
+    n_energy = n_states if n_energy_states is None else max(0, min(int(n_energy_states), n_states))
+
+    model = load_model(desc_path)
+    Q, QD = states(desc.n, n_states, seed)
+    F = model.biases(Q, QD)
+    G = model.biases(Q, np.zeros_like(QD))
+    ref = {
+        "M": model.mass_matrices(Q),
+        "G": G,
+        "Cqd": F - G,
+        "Cqd_scale": np.max(np.abs(np.concatenate([F - G, F, G], axis=1)), axis=1),
+        "E": model.energies(Q, QD)[:, :2],
+    }
+
+    results: dict[str, EngineCheck] = {}
+    notes: list[str] = []
+    for name in engines:
+        results[name] = _check_engine(name, desc, _model_path(name, urdf, mjcf), Q, QD, ref, tol, n_energy)
+    ci = os.environ.get("CI") == "true"
+    missing = [e for e, r in results.items() if not r.available]
+    if missing:
+        notes.append(
+            f"unavailable: {', '.join(missing)}"
+            + (" (fails the check: CI=true)" if ci else " (not counted; it would fail with CI=true)")
+        )
+    if n_energy < n_states:
+        notes.append(f"energy compared on the first {n_energy} of {n_states} states")
+    if urdf is not None and not any(e in URDF_ENGINES for e in engines):
+        notes.append(f"--urdf {urdf} given but no URDF engine ({', '.join(URDF_ENGINES)}) checked")
+    if mjcf is not None and not any(e in MJCF_ENGINES for e in engines):
+        notes.append(f"--mjcf {mjcf} given but no MJCF engine ({', '.join(MJCF_ENGINES)}) checked")
+    ok = all(r.ok for r in results.values() if r.available) and not (ci and missing)
+    return CheckResult(
+        description=str(desc_path),
+        robot=desc.name,
+        n_states=n_states,
+        seed=seed,
+        tol=tol,
+        engines=results,
+        ok=ok,
+        ci=ci,
+        symbolic_backend=model.backend,
+        notes=notes,
+        time_s=time.perf_counter() - t0,
+    )
+
+
+def format_table(result: CheckResult) -> str:
+    """A plain-text table of the figures and verdicts, for the terminal."""
+    lines = [
+        f"static check of {result.robot} ({result.description}): {result.n_states} states, seed {result.seed}, "
+        f"tol {result.tol:.0e}, symbolic backend {result.symbolic_backend}",
+        "max over states of max|engine - symbolic| / scale; scale per state: max|M|, max(|C qd|, |bias|, |G|), "
+        "max|G|, |T|+|U|",
+    ]
+    head = ["engine"] + list(TERMS) + ["read-back", "time s", "verdict"]
+    rows: list[list[str]] = []
+    for name, r in result.engines.items():
+        if not r.available:
+            rows.append([name] + ["-"] * (len(TERMS) + 1) + [f"{r.time_s:.2f}", f"unavailable ({r.install})"])
+            continue
+        rb = max((getattr(b, k) for b in r.bodies for k in QUANTITIES), default=0.0)
+        rows.append(
+            [name]
+            + [_fmt(r.errors[t]) for t in TERMS]
+            + [_fmt(rb), f"{r.time_s:.2f}", r.verdict]
+        )
+    widths = [max(len(head[i]), *(len(row[i]) for row in rows)) if rows else len(head[i]) for i in range(len(head))]
+    fmt_row = lambda row: "  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip()  # noqa: E731
+    lines.append(fmt_row(head))
+    lines.append(fmt_row(["-" * w for w in widths]))
+    lines.extend(fmt_row(row) for row in rows)
+    for name, r in result.engines.items():
+        for ob in r.off_bodies:
+            exp, got = ob["expected"], ob["got"]
+            if ob["quantity"] == "mass":
+                detail = f"{got:.6g} kg, description {exp:.6g} kg"
+            elif ob["quantity"] == "com":
+                detail = f"{np.array2string(np.asarray(got), precision=6)} m, description {np.array2string(np.asarray(exp), precision=6)} m"
+            else:
+                d = np.asarray(got) - np.asarray(exp)
+                i, j = np.unravel_index(int(np.argmax(np.abs(d))), d.shape)
+                detail = f"largest at [{i},{j}]: {np.asarray(got)[i, j]:.6g}, description {np.asarray(exp)[i, j]:.6g} kg m^2"
+            lines.append(f"  {name}: body {ob['body']} {ob['quantity']} off by {_fmt(ob['rel'])} ({detail})")
+        if r.available and r.model_path:
+            lines.append(f"  {name}: model {r.model_path}")
+    for note in result.notes:
+        lines.append(f"note: {note}")
+    lines.append(f"check {'passed' if result.ok else 'FAILED'} in {result.time_s:.2f} s")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m harness.check``: print the table; exit 0 (pass), 1 (fail) or 2 (bad input)."""
+    import argparse
+
+    from symbolic.model import DEFAULT_ROBOT
+
+    ap = argparse.ArgumentParser(prog="python -m harness.check", description=__doc__.split("\n")[0])
+    ap.add_argument("description", nargs="?", default=str(DEFAULT_ROBOT))
+    ap.add_argument("--engines", default=None, help="comma-separated subset of " + ",".join(ENGINES))
+    ap.add_argument("--states", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tol", type=float, default=1e-12)
+    ap.add_argument("--urdf", default=None)
+    ap.add_argument("--mjcf", default=None)
+    ap.add_argument("--json", default=None, help="also write the result as JSON to this file")
+    args = ap.parse_args(argv)
+    try:
+        res = run_check(
+            args.description,
+            engines=args.engines.split(",") if args.engines else None,
+            n_states=args.states,
+            seed=args.seed,
+            tol=args.tol,
+            urdf=args.urdf,
+            mjcf=args.mjcf,
+        )
+    except XvalError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(format_table(res))
+    if args.json:
+        import json
+
+        Path(args.json).write_text(json.dumps(res.to_dict(), indent=1))
+    return 0 if res.ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

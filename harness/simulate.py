@@ -1,0 +1,348 @@
+"""Closed-loop and passive runs of every simulator on one time grid.
+
+Every simulator is driven the same way: at each control instant
+``t_k = k dt`` the controller reads the simulator's own state, its command
+is held constant until ``t_{k+1}`` (zero-order hold, the seed's
+``Ode45HybridAuto``), and the simulator advances by ``dt``.  Only the
+advance differs:
+
+* ``reference`` — the symbolic model integrated by Dormand–Prince 5(4) with
+  error control (scipy's ``ode('dopri5')``, Hairer's DOPRI5), restarted at
+  every control instant because the input jumps there;
+* ``cvodes`` — the same model through CasADi's CVODES (cross-check only);
+* ``mujoco``, ``dart``, ``bullet`` — the engine stepping ``substeps`` times at
+  ``dt / substeps`` with its own integrator;
+* ``lockstep-<engine>`` — the symbolic model advanced with that engine's own
+  scheme at the engine's step, which separates model error from
+  integration error.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.controller import LQController
+from harness.results import RunResult, Trajectory
+from harness.scenarios import Scenario
+from symbolic.errors import EngineUnavailable, XvalError
+from symbolic.model import CompiledModel
+
+#: A state beyond these bounds counts as diverged (rad, rad/s).
+Q_BOUND = 1.0e3
+QD_BOUND = 1.0e4
+#: Reference tolerances: tightening them tenfold moves the lq trajectory by
+#: less than 1e-12 rad on this model (see tests/test_reference.py).
+REF_RTOL = 1.0e-12
+REF_ATOL = 1.0e-14
+
+
+class RunTimeout(XvalError):
+    """A run exceeded its wall-clock budget."""
+
+    exit_code = 1
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """How to run a simulator.
+
+    Attributes
+    ----------
+    dt : float
+        Control period, s.
+    substeps : int
+        Engine steps per control period (engine step = dt / substeps).
+    integrator : str or None
+        Engine integrator where the engine has a choice (MuJoCo: euler,
+        implicitfast, rk4).
+    timeout_s : float or None
+        Wall-clock budget per run.
+    engine_steps : bool
+        Also record the state at every engine step.
+    """
+
+    dt: float
+    substeps: int = 8
+    integrator: str | None = None
+    timeout_s: float | None = None
+    engine_steps: bool = False
+
+
+def _command_fn(controller: LQController | None, scenario: Scenario, n: int) -> Callable[[np.ndarray], np.ndarray]:
+    if scenario.controller == "none" or controller is None:
+        zero = np.zeros(n)
+        return lambda x: zero.copy()
+    return controller.command
+
+
+def _closed_loop(
+    simulator: str,
+    scenario: Scenario,
+    x0: np.ndarray,
+    dt: float,
+    command: Callable[[np.ndarray], np.ndarray],
+    advance: Callable[[float, np.ndarray, np.ndarray], np.ndarray],
+    timeout_s: float | None,
+) -> tuple[Trajectory, str, str, float | None, float]:
+    """Run the zero-order-hold loop; returns (trajectory, status, reason, diverged_at, wall)."""
+    K = int(round(scenario.duration / dt))
+    n = x0.size // 2
+    t = np.arange(K + 1) * dt
+    X = np.full((K + 1, 2 * n), np.nan)
+    U = np.zeros((K + 1, n))
+    X[0] = x0
+    status, reason, diverged_at = "ok", "", None
+    start = time.perf_counter()
+    x = x0.copy()
+    k_done = K
+    for k in range(K):
+        u = command(x)
+        U[k] = u
+        try:
+            x = np.asarray(advance(t[k], x, u), dtype=float)
+        except XvalError:
+            raise
+        except Exception as exc:  # an engine raising mid-run: keep what we have
+            status, reason, diverged_at = "failed", f"{type(exc).__name__}: {exc}", float(t[k])
+            k_done = k
+            break
+        if not np.all(np.isfinite(x)):
+            status, reason, diverged_at = "diverged", "state became NaN or inf", float(t[k + 1])
+            k_done = k
+            break
+        if np.abs(x[:n]).max() > Q_BOUND or np.abs(x[n:]).max() > QD_BOUND:
+            status, reason, diverged_at = "diverged", f"state beyond |q| <= {Q_BOUND:g} rad, |qd| <= {QD_BOUND:g} rad/s", float(t[k + 1])
+            X[k + 1] = x
+            k_done = k + 1
+            break
+        X[k + 1] = x
+        if timeout_s is not None and time.perf_counter() - start > timeout_s:
+            status, reason, diverged_at = "failed", f"timeout: exceeded {timeout_s:g} s of wall time", float(t[k + 1])
+            k_done = k + 1
+            break
+    wall = time.perf_counter() - start
+    if k_done < K:
+        t, X, U = t[: k_done + 1], X[: k_done + 1], U[: k_done + 1]
+    if len(U) > 1:
+        U[-1] = U[-2]
+    traj = Trajectory(t=t, x=X, u=U, H=np.zeros(len(t)))
+    return traj, status, reason, diverged_at, wall
+
+
+def _finish(model: CompiledModel, traj: Trajectory) -> Trajectory:
+    n = model.n
+    good = np.all(np.isfinite(traj.x), axis=1)
+    H = np.full(len(traj.t), np.nan)
+    if good.any():
+        H[good] = model.energies(traj.x[good, :n], traj.x[good, n:])[:, 2]
+    traj.H = H
+    return traj
+
+
+# --------------------------------------------------------------------------- reference
+
+
+def run_reference(
+    model: CompiledModel,
+    controller: LQController | None,
+    scenario: Scenario,
+    cfg: RunConfig,
+    *,
+    rtol: float = REF_RTOL,
+    atol: float = REF_ATOL,
+    name: str = "reference",
+) -> RunResult:
+    """The symbolic model integrated by adaptive Dormand–Prince (DOPRI5)."""
+    from scipy.integrate import ode
+
+    n = model.n
+    held = np.zeros(n)
+    f = model.state_derivative
+    solver = ode(lambda t, y: f(y, held)).set_integrator("dopri5", rtol=rtol, atol=atol, nsteps=1_000_000)
+    command = _command_fn(controller, scenario, n)
+    evals = [0]
+
+    def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        held[:] = u
+        solver.set_initial_value(x, t0)
+        y = solver.integrate(t0 + cfg.dt)
+        if not solver.successful():
+            raise FloatingPointError(f"DOPRI5 failed with code {solver.get_return_code()}")
+        evals[0] += 1
+        return y
+
+    x0 = scenario.x0(model.op)
+    traj, status, reason, t_div, wall = _closed_loop(name, scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
+    info = {
+        "name": name,
+        "version": "scipy " + __import__("scipy").__version__,
+        "integrator": "dopri5 (Dormand-Prince 5(4), adaptive, error control)",
+        "timestep": None,
+        "settings": {
+            "rtol": {"value": rtol, "default": 1e-6, "why": "tight enough that tightening tenfold changes the trajectory by < 1e-9 rad"},
+            "atol": {"value": atol, "default": 1e-12, "why": "same as rtol"},
+            "restart": {"value": "every control instant", "default": None, "why": "the held input jumps there; restarting keeps the error control honest"},
+        },
+        "backend": model.backend,
+    }
+    return RunResult(name, scenario.name, status, reason, _finish(model, traj), wall, evals[0], info, t_div)
+
+
+def run_cvodes(model: CompiledModel, controller: LQController | None, scenario: Scenario, cfg: RunConfig, *, tol: float = 1e-12) -> RunResult:
+    """The symbolic model through CasADi's CVODES (BDF, adaptive), called once per interval."""
+    import casadi as ca
+
+    n = model.n
+    xdot = model.casadi_function("xdot")
+    x = ca.MX.sym("x", 2 * n)
+    u = ca.MX.sym("u", n)
+    a = ca.DM(model.a)
+    integ = ca.integrator("ref_cvodes", "cvodes", {"x": x, "p": u, "ode": xdot(x, u, a)}, 0.0, cfg.dt, {"abstol": tol * 1e-2, "reltol": tol, "max_num_steps": 100000})
+    command = _command_fn(controller, scenario, n)
+
+    def advance(t0: float, xk: np.ndarray, uk: np.ndarray) -> np.ndarray:
+        return np.asarray(integ(x0=xk, p=uk)["xf"]).ravel()
+
+    x0 = scenario.x0(model.op)
+    traj, status, reason, t_div, wall = _closed_loop("cvodes", scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
+    info = {"name": "cvodes", "version": "casadi " + ca.__version__, "integrator": "CVODES (BDF)", "timestep": None, "settings": {"reltol": {"value": tol, "default": 1e-6, "why": "cross-check of the reference"}}}
+    return RunResult("cvodes", scenario.name, status, reason, _finish(model, traj), wall, len(traj.t) - 1, info, t_div)
+
+
+# --------------------------------------------------------------------------- engines
+
+
+def run_engine(
+    engine_name: str,
+    desc,
+    model: CompiledModel,
+    controller: LQController | None,
+    scenario: Scenario,
+    cfg: RunConfig,
+    *,
+    model_path: str | None = None,
+) -> RunResult:
+    """One physics engine through its adapter, stepping ``substeps`` per control period."""
+    from harness.engines import open_engine
+
+    h = cfg.dt / cfg.substeps
+    try:
+        engine = open_engine(engine_name, desc, timestep=h, integrator=cfg.integrator, model_path=model_path)
+    except EngineUnavailable as exc:
+        return RunResult(engine_name, scenario.name, "unavailable", str(exc))
+    n = model.n
+    command = _command_fn(controller, scenario, n)
+    x0 = scenario.x0(model.op)
+    engine.reset(x0[:n], x0[n:])
+    fine_t: list[float] = []
+    fine_x: list[np.ndarray] = []
+
+    def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        engine.apply(u)
+        if cfg.engine_steps:
+            for s in range(cfg.substeps):
+                engine.step(1)
+                q, qd = engine.state()
+                fine_t.append(t0 + (s + 1) * h)
+                fine_x.append(np.concatenate([q, qd]))
+            return fine_x[-1]
+        engine.step(cfg.substeps)
+        q, qd = engine.state()
+        return np.concatenate([q, qd])
+
+    try:
+        traj, status, reason, t_div, wall = _closed_loop(engine_name, scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
+        info = engine.info()
+        if status == "ok" or np.isfinite(traj.x).all():
+            E = np.array([engine.energy(x[:n], x[n:]) for x in traj.x])
+            traj.engine_energy = E
+    finally:
+        engine.close()
+    if cfg.engine_steps and fine_t:
+        traj.fine_t = np.array(fine_t)
+        traj.fine_x = np.array(fine_x)
+    return RunResult(engine_name, scenario.name, status, reason, _finish(model, traj), wall, (len(traj.t) - 1) * cfg.substeps, info, t_div)
+
+
+# --------------------------------------------------------------------------- lock-step twins
+
+#: The scheme each engine integrates with, by (engine, integrator).
+ENGINE_SCHEMES: dict[tuple[str, str], str] = {
+    ("mujoco", "euler"): "semi-implicit-euler",
+    # implicitfast treats velocity-dependent *passive and actuator* forces
+    # implicitly and drops the Coriolis derivative; this model has neither
+    # damping nor actuators, so its step equals semi-implicit Euler.
+    ("mujoco", "implicitfast"): "semi-implicit-euler",
+    ("mujoco", "rk4"): "rk4",
+    ("dart", "semi-implicit-euler"): "semi-implicit-euler",
+    ("bullet", "semi-implicit-euler"): "semi-implicit-euler",
+}
+
+
+def scheme_for(engine_info: dict) -> str:
+    """The lock-step scheme matching an engine's ``info()``."""
+    key = (str(engine_info.get("name")), str(engine_info.get("integrator")).lower())
+    if key not in ENGINE_SCHEMES:
+        raise KeyError(f"no lock-step scheme known for {key}")
+    return ENGINE_SCHEMES[key]
+
+
+def run_lockstep(
+    model: CompiledModel,
+    controller: LQController | None,
+    scenario: Scenario,
+    cfg: RunConfig,
+    scheme: str,
+    *,
+    name: str,
+) -> RunResult:
+    """The symbolic model advanced with an engine's own scheme at the engine's step.
+
+    ``semi-implicit-euler``: ``qd += h qdd(q, qd, u); q += h qd`` (MuJoCo's
+    Euler, DART's and Bullet's step).  ``rk4``: CasADi's fixed-step ``rk``
+    integrator (classical 4-stage Runge–Kutta), ``substeps`` finite elements.
+    """
+    n = model.n
+    h = cfg.dt / cfg.substeps
+    command = _command_fn(controller, scenario, n)
+    if scheme == "semi-implicit-euler":
+        fd = model.forward_dynamics
+
+        def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            q, qd = x[:n].copy(), x[n:].copy()
+            for _ in range(cfg.substeps):
+                qd = qd + h * fd(q, qd, u)
+                q = q + h * qd
+            return np.concatenate([q, qd])
+
+    elif scheme == "rk4":
+        import casadi as ca
+
+        xdot = model.casadi_function("xdot")
+        xs = ca.MX.sym("x", 2 * n)
+        us = ca.MX.sym("u", n)
+        integ = ca.integrator("twin_" + "".join(ch if ch.isalnum() else "_" for ch in name).replace("__", "_"), "rk", {"x": xs, "p": us, "ode": xdot(xs, us, ca.DM(model.a))}, 0.0, cfg.dt, {"number_of_finite_elements": cfg.substeps})
+
+        def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            return np.asarray(integ(x0=x, p=u)["xf"]).ravel()
+
+    else:
+        raise ValueError(f"unknown scheme {scheme!r}")
+    x0 = scenario.x0(model.op)
+    traj, status, reason, t_div, wall = _closed_loop(name, scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
+    info = {"name": name, "version": "xval", "integrator": scheme, "timestep": h, "settings": {}}
+    return RunResult(name, scenario.name, status, reason, _finish(model, traj), wall, (len(traj.t) - 1) * cfg.substeps, info, t_div)
+
+
+def max_gap(a: RunResult, b: RunResult) -> float:
+    """Largest state difference between two runs on their common instants (rad, rad/s)."""
+    if a.trajectory is None or b.trajectory is None:
+        return math.nan
+    k = min(len(a.trajectory.t), len(b.trajectory.t))
+    d = np.abs(a.trajectory.x[:k] - b.trajectory.x[:k])
+    return float(np.nanmax(d)) if d.size else math.nan
