@@ -30,6 +30,7 @@ import json
 import math
 import mimetypes
 import os
+import re
 import time
 import zlib
 from collections import Counter
@@ -338,6 +339,26 @@ def _scene(desc: Any, sim: str, frames: list[str], ns: int) -> dict[str, Any]:
 _ENCODE = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circular=False).encode
 
 
+class _Slot(str):
+    """Placeholder for field ``i`` of a :func:`_template`."""
+
+    def __new__(cls, i: int) -> "_Slot":
+        return super().__new__(cls, f"\x01{i}\x02")
+
+
+def _template(obj: Any) -> str:
+    """``str.format`` template of ``obj``'s compact JSON with each :class:`_Slot` as a field.
+
+    Field 0 takes preformatted JSON text (``{0}``); the others take floats, written
+    ``{i!r}``: ``repr`` is exactly what :mod:`json` writes for a finite float.
+    """
+    text = _ENCODE(obj).replace("{", "{{").replace("}", "}}")
+    text = re.sub(r'"\\u0001(\d+)\\u0002"', lambda m: "{0}" if m[1] == "0" else "{%s!r}" % m[1], text)
+    if "\\u0001" in text:
+        raise AssertionError("unfilled template slot")
+    return text
+
+
 def _sim_messages(
     run: RunResult, desc: Any, chain: list, joint_names: list[str], ref: Trajectory | None, reference: str,
     engine_steps: bool,
@@ -356,6 +377,7 @@ def _sim_messages(
     H = np.asarray(tr.H, float)[:K1]
     ns = [_ns(v) for v in t.tolist()]
     stamps = [_stamp(v) for v in ns]
+    stamp_text = [_ENCODE(st) for st in stamps]
     tl = t.tolist()
     msgs: list[tuple[int, str, bytes]] = []
     topic = f"/{sim}/"
@@ -365,21 +387,30 @@ def _sim_messages(
     js = topic + "joint_states"
     channels.append((js, "foxglove.JointStates"))
     ql, qdl, ul = q.tolist(), qd.tolist(), u.tolist()
-    all_finite = bool(np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(u).all())
-    for k in range(K1):
-        if all_finite:
-            joints = [
-                {"name": joint_names[j], "position": ql[k][j], "velocity": qdl[k][j], "effort": ul[k][j]}
-                for j in range(n)
-            ]
-        else:
-            joints = []
-            for j in range(n):
-                d = {"name": joint_names[j]}
-                for key, v in (("position", ql[k][j]), ("velocity", qdl[k][j]), ("effort", ul[k][j])):
-                    if math.isfinite(v):
-                        d[key] = v
-                joints.append(d)
+    all_finite = bool(np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(u).all() and np.isfinite(t).all())
+    if all_finite:  # fast path: precomputed template, floats by repr (same bytes as json.dumps)
+        tmpl = _template(
+            {
+                "timestamp": _Slot(0),
+                "t": _Slot(1),
+                "joints": [
+                    {"name": joint_names[j], "position": _Slot(2 + 3 * j), "velocity": _Slot(3 + 3 * j),
+                     "effort": _Slot(4 + 3 * j)}
+                    for j in range(n)
+                ],
+            }
+        ).format
+        flat = np.column_stack([t, np.stack([q, qd, u], -1).reshape(K1, 3 * n)]).tolist()
+        for k in range(K1):
+            msgs.append((ns[k], js, tmpl(stamp_text[k], *flat[k]).encode()))
+    for k in range(0 if all_finite else K1):  # general path: leave out non-finite fields
+        joints = []
+        for j in range(n):
+            d = {"name": joint_names[j]}
+            for key, v in (("position", ql[k][j]), ("velocity", qdl[k][j]), ("effort", ul[k][j])):
+                if math.isfinite(v):
+                    d[key] = v
+            joints.append(d)
         msgs.append((ns[k], js, dumps({"timestamp": stamps[k], "t": tl[k], "joints": joints}).encode()))
 
     # fine joint states ---------------------------------------------------------------------
@@ -411,8 +442,27 @@ def _sim_messages(
         Rr, pr = _relative(Rw, pw)
         quat = _quat(Rr)
     ok = np.isfinite(quat).all(-1) & np.isfinite(pr).all(-1)
+    if ok.all():  # fast path: one precomputed template per simulator, floats by repr
+        tmpl = _template(
+            {
+                "transforms": [
+                    {
+                        "timestamp": _Slot(0),
+                        "parent_frame_id": parents[i],
+                        "child_frame_id": frames[i],
+                        "translation": {"x": _Slot(7 * i + 1), "y": _Slot(7 * i + 2), "z": _Slot(7 * i + 3)},
+                        "rotation": {"x": _Slot(7 * i + 4), "y": _Slot(7 * i + 5), "z": _Slot(7 * i + 6),
+                                     "w": _Slot(7 * i + 7)},
+                    }
+                    for i in range(len(frames))
+                ]
+            }
+        ).format
+        flat = np.concatenate([pr, quat], -1).reshape(K1, -1).tolist()
+        for k in range(K1):
+            msgs.append((ns[k], tf, tmpl(stamp_text[k], *flat[k]).encode()))
     prl, ql4, okl = pr.tolist(), quat.tolist(), ok.tolist()
-    for k in range(K1):
+    for k in range(K1 if not ok.all() else 0):  # general path: drop non-finite transforms
         transforms = []
         for i in range(len(frames)):
             if not okl[k][i]:
@@ -436,10 +486,19 @@ def _sim_messages(
     ct = topic + "controller"
     channels.append((ct, "xval.Controller"))
     op = np.asarray(desc.op, float)
-    dxl = _rows(x - op[: x.shape[1]])
-    ulr = _rows(u)
-    for k in range(K1):
-        msgs.append((ns[k], ct, dumps({"timestamp": stamps[k], "t": tl[k], "u": ulr[k], "dx": dxl[k]}).encode()))
+    dx = x - op[: x.shape[1]]
+    if all_finite and np.isfinite(dx).all():
+        tmpl = _template(
+            {"timestamp": _Slot(0), "t": _Slot(1), "u": [_Slot(2 + j) for j in range(n)],
+             "dx": [_Slot(2 + n + j) for j in range(2 * n)]}
+        ).format
+        flat = np.column_stack([t, u, dx]).tolist()
+        for k in range(K1):
+            msgs.append((ns[k], ct, tmpl(stamp_text[k], *flat[k]).encode()))
+    else:
+        dxl, ulr = _rows(dx), _rows(u)
+        for k in range(K1):
+            msgs.append((ns[k], ct, dumps({"timestamp": stamps[k], "t": tl[k], "u": ulr[k], "dx": dxl[k]}).encode()))
 
     # energy -------------------------------------------------------------------------------------
     en = topic + "energy"
@@ -559,7 +618,8 @@ def write_scenario_mcap(
     reference : str
         Simulator whose trajectory the ``/<sim>/error`` topics subtract.
     metadata : dict
-        Run configuration; stored as metadata record ``xval.run``, each value as a JSON string.
+        Run configuration; stored as metadata record ``xval.run``: a ``str`` value verbatim
+        (callers pass ready-made JSON text), any other value as its JSON text.
     attachments : dict of str to bytes
         Files to attach (media type guessed from the name, e.g. ``application/json``).
     engine_steps : bool
@@ -624,7 +684,7 @@ def write_scenario_mcap(
         for ns, topic, data in messages:
             add(channel_id=channel_ids[topic], log_time=ns, data=data, publish_time=ns, sequence=seq[topic])
             seq[topic] += 1
-        w.add_metadata(RUN_METADATA, {str(k): _json_text(v) for k, v in metadata.items()})
+        w.add_metadata(RUN_METADATA, {str(k): v if isinstance(v, str) else _json_text(v) for k, v in metadata.items()})
         w.add_metadata(
             RUNS_METADATA,
             {"scenario": scenario, "reference": reference, "format": "xval.mcap/1",

@@ -68,11 +68,15 @@ class BaseParameterSet:
     parameters : tuple of BaseParameter
         In chain order, friction last.
     rank : int
-        Numerical rank of the stacked standard inertial regressor (QR) over the
-        parameters the zero pattern leaves; equals the number of base inertial
-        parameters when the derivation is right.
+        Numerical rank (QR) of the stacked regressor columns of the base
+        inertial parameters; equal to their number when they are independent.
     rank_general : int
-        The same rank over all ten parameters per link (no zero pattern).
+        Numerical rank of the whole stacked standard regressor (all ten
+        parameters per link, no zero pattern): the number of base parameters
+        of the general structure.
+    n_general : int
+        The number of base parameters the grouping rules give for the
+        general structure; must equal ``rank_general``.
     eliminated : dict
         Standard parameter -> why it is not a base parameter.
     numeric_groupings : tuple of str
@@ -85,6 +89,7 @@ class BaseParameterSet:
     parameters: tuple[BaseParameter, ...]
     rank: int
     rank_general: int
+    n_general: int
     eliminated: dict[str, str] = field(default_factory=dict)
     numeric_groupings: tuple[str, ...] = ()
     reproduction_error: float = float("nan")
@@ -210,11 +215,14 @@ def derive_base_parameters(desc: RobotDescription, *, check_states: int = 1000, 
     Y = np.vstack([chain.regressor(q[k], qd[k], qdd[k]) for k in range(count)])
     col_scale = np.linalg.norm(Y, axis=0)
     top = float(col_scale.max())
-    # numerical rank by QR with column pivoting, over the parameters that the
-    # zero pattern leaves (and over all of them, for the general structure)
-    nonzero = [k for k, name in enumerate(names) if sp.expand(std[name]) != 0]
-    rank = _numerical_rank(Y[:, nonzero])
+    # numerical rank by QR with column pivoting of the whole standard
+    # regressor: the dimension of the identifiable space without the zero
+    # pattern, to be matched by the count the grouping rules give
     rank_general = _numerical_rank(Y)
+    general = [
+        k for k, name in enumerate(names) if name not in eliminated and col_scale[k] > 1e-10 * top
+    ]
+    n_general = len(general)
 
     candidates: list[str] = []
     for k, name in enumerate(names):
@@ -250,6 +258,7 @@ def derive_base_parameters(desc: RobotDescription, *, check_states: int = 1000, 
             numeric_groupings.append(dname)
         candidates = [candidates[k] for k in keep]
 
+    rank = _numerical_rank(Y[:, [names.index(c) for c in candidates]]) if candidates else 0
     params: list[BaseParameter] = []
     for name in candidates:
         expr = sp.expand(grouped[name])
@@ -287,6 +296,7 @@ def derive_base_parameters(desc: RobotDescription, *, check_states: int = 1000, 
         parameters=tuple(params),
         rank=rank,
         rank_general=rank_general,
+        n_general=n_general,
         eliminated=eliminated,
         numeric_groupings=tuple(numeric_groupings),
         reproduction_error=worst,

@@ -109,6 +109,7 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
         "n_base_inertial": base.n_inertial,
         "regressor_rank": base.rank,
         "regressor_rank_general": base.rank_general,
+        "n_base_general": base.n_general,
         "eliminated": base.eliminated,
         "numeric_groupings": list(base.numeric_groupings),
         "base_model_reproduction": {"max_rel_error": base.reproduction_error, "states": base.n_check_states},

@@ -225,6 +225,21 @@ def _open(entry: CacheEntry, cache_hit: bool, timings: dict[str, float]) -> Comp
     )
 
 
+_SOURCE_DIGEST: list[str] = []
+
+
+def _source_digest() -> str:
+    """SHA-256 of the symbolic package's own source: a changed derivation never reuses an old entry."""
+    if not _SOURCE_DIGEST:
+        import hashlib
+
+        h = hashlib.sha256()
+        for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
+            h.update(f.name.encode() + b"\0" + f.read_bytes())
+        _SOURCE_DIGEST.append(h.hexdigest()[:16])
+    return _SOURCE_DIGEST[0]
+
+
 def load_model(path: str | Path = DEFAULT_ROBOT, *, rebuild: bool = False, compiler: str | None | bool = True) -> CompiledModel:
     """Load (or derive, compile and cache) the model of a description.
 
@@ -246,7 +261,7 @@ def load_model(path: str | Path = DEFAULT_ROBOT, *, rebuild: bool = False, compi
     """
     t0 = time.perf_counter()
     path = Path(path)
-    key = description_key(path, extra=f"{__version__}:{CODEGEN_VERSION}:{'c' if compiler else 'casadi'}")
+    key = description_key(path, extra=f"{__version__}:{CODEGEN_VERSION}:{_source_digest()}:{'c' if compiler else 'casadi'}")
     timings = {"hash": time.perf_counter() - t0}
     if not rebuild:
         entry = lookup(key)

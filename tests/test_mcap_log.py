@@ -280,7 +280,7 @@ def test_metadata_and_attachment(mcap_file):
         atts = list(reader.iter_attachments())
     run = meta[mcap_log.RUN_METADATA]
     assert set(run) == set(METADATA)
-    assert {k: json.loads(v) for k, v in run.items()} == METADATA
+    assert {k: v if isinstance(METADATA[k], str) else json.loads(v) for k, v in run.items()} == METADATA
     sims = json.loads(meta[mcap_log.RUNS_METADATA]["runs"])
     bullet = next(r for r in sims if r["simulator"] == "bullet")
     assert bullet["status"] == "unavailable" and not bullet["has_trajectory"] and bullet["topics"] == []
