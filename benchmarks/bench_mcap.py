@@ -48,7 +48,7 @@ def synthetic_runs(desc, n_instants: int = 600, n_sims: int = 8, dt: float = 0.0
 
 
 def bench_mcap(n_instants: int = 600, n_sims: int = 8, repeats: int = 5, compression=None) -> dict:
-    """Median wall time of :func:`harness.mcap_log.write_scenario_mcap`, s, and the file size, bytes."""
+    """Median wall and CPU time of :func:`harness.mcap_log.write_scenario_mcap`, s, and the file size, bytes."""
     desc = load_description(DESCRIPTION)
     runs = synthetic_runs(desc, n_instants, n_sims)
     saved = mcap_log.COMPRESSION
@@ -58,12 +58,13 @@ def bench_mcap(n_instants: int = 600, n_sims: int = 8, repeats: int = 5, compres
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "bench.mcap"
             mcap_log.write_scenario_mcap(path, "bench", runs, desc, metadata={}, attachments={})  # warm-up
-            times = []
+            times, cpu = [], []
             for _ in range(repeats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 mcap_log.write_scenario_mcap(path, "bench", runs, desc, metadata={"k": 1},
                                              attachments={"report.json": b"{}"})
                 times.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
             s = mcap_log.summarize(path)
     finally:
         mcap_log.COMPRESSION = saved
@@ -71,6 +72,7 @@ def bench_mcap(n_instants: int = 600, n_sims: int = 8, repeats: int = 5, compres
         "median_s": statistics.median(times),
         "min_s": min(times),
         "max_s": max(times),
+        "cpu_median_s": statistics.median(cpu),
         "size_bytes": s["size_bytes"],
         "messages": s["message_count"],
         "compression": "/".join(s["compression"]),
@@ -105,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"{a.instants} instants x {a.sims} simulators, {r['messages']} messages, {r['compression']}: "
             f"median {r['median_s'] * 1e3:.0f} ms (min {r['min_s'] * 1e3:.0f}, max {r['max_s'] * 1e3:.0f}) "
-            f"over {a.repeats} runs, {r['size_bytes'] / 1e6:.2f} MB, "
+            f"over {a.repeats} runs, CPU {r['cpu_median_s'] * 1e3:.0f} ms, {r['size_bytes'] / 1e6:.2f} MB, "
             f"{r['median_s'] / r['messages'] * 1e6:.1f} us/message, valid={r['valid']}"
         )
 

@@ -165,8 +165,15 @@ class CheckResult:
     time_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-serializable copy (numpy arrays as lists, inf/nan as strings)."""
-        return _jsonable(asdict(self))
+        """A JSON-serializable copy (numpy arrays as lists, inf/nan as strings).
+
+        Each engine entry also carries ``summary`` (= its verdict) and ``max_error``.
+        """
+        d = _jsonable(asdict(self))
+        for name, r in self.engines.items():
+            d["engines"][name]["summary"] = r.verdict
+            d["engines"][name]["max_error"] = _jsonable(r.max_error)
+        return d
 
 
 def _jsonable(x: Any) -> Any:

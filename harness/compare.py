@@ -137,7 +137,7 @@ def _verdict(name: str, entry: dict[str, Any]) -> dict[str, Any]:
         if eg is not None and eg > TOLERANCES["engine_energy_J"]:
             problems.append(f"own energy differs from H by {eg:.1e} J")
         sc = entry.get("static_check")
-        if sc and not sc.get("ok", True):
+        if sc and sc.get("ok") is False:
             problems.append("static check: " + str(sc.get("summary", "failed")))
         parts.append(f"lock-step gap {gap:.1e} rad" if gap is not None else "no lock-step twin")
         if eg is not None:

@@ -19,6 +19,11 @@ for bit; non-finite numbers never appear in the JSON: they are omitted from Foxg
 in the ``xval.*`` messages.  Every ``joint_states`` message also carries the exact control
 instant as an extra field ``t`` (s), because the nanosecond log time is not float-exact.
 
+Speed: messages are plain dicts encoded by one compact C ``json`` encoder; for the three
+high-volume topics (joint_states, tf, controller) the dict is encoded once per simulator into
+a ``str.format`` template (floats by ``repr``, byte-identical to ``json.dumps``) when the run
+is all finite.  Most of the remaining time is ``mcap.writer.Writer.add_message`` itself.
+
 Chunks are zstd-compressed: ``zstandard`` is a hard dependency of the ``mcap`` package
 (as is ``lz4``), so it costs nothing extra, and it shrinks the repetitive JSON several-fold at
 a few tens of milliseconds per file.
@@ -26,6 +31,7 @@ a few tens of milliseconds per file.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import mimetypes
@@ -640,6 +646,10 @@ def write_scenario_mcap(
 
     tmp = final.parent / f".{final.name}.tmp-{os.getpid()}"
     f = None
+    # ~10^5 short-lived objects, no cycles: the cyclic GC would only rescan the caller's
+    # (large, e.g. sympy) heap over and over.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
     try:
         channels: list[tuple[str, str]] = []
         messages: list[tuple[int, str, bytes]] = []
@@ -710,6 +720,9 @@ def write_scenario_mcap(
         except FileNotFoundError:
             pass
         raise
+    finally:
+        if gc_was_enabled:
+            gc.enable()
     try:  # make the rename durable; not possible on every platform
         dfd = os.open(final.parent, os.O_RDONLY)
         try:

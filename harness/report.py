@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.atomic import write_bytes, write_text
+from harness.atomic import write_bytes
 
 #: Simulator colours, as in the MCAP scene (see ``mcap_README_section.md``).
 COLOURS = {"reference": "#7f7f7f", "mujoco": "#ff7f0e", "dart": "#1f77b4", "bullet": "#2ca02c"}
@@ -169,7 +169,6 @@ def _agree_cell(ok: Any) -> tuple[str, str]:
 
 
 _INLINE = [
-    (re.compile(r"`([^`]+)`"), lambda m: f"<code>{m.group(1)}</code>"),
     (re.compile(r"\*\*([^*]+)\*\*"), lambda m: f"<strong>{m.group(1)}</strong>"),
     (re.compile(r"(?<![\w*])\*([^*\s][^*]*)\*(?![\w*])"), lambda m: f"<em>{m.group(1)}</em>"),
 ]
@@ -184,7 +183,7 @@ def _inline_html(text: str) -> str:
             out.append(f"<code>{html.escape(p[1:-1])}</code>")
         else:
             s = html.escape(p, quote=False)
-            for rx, fn in _INLINE[1:]:
+            for rx, fn in _INLINE:
                 s = rx.sub(fn, s)
             out.append(s)
     return "".join(out)
@@ -295,31 +294,95 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _new_figure(w: float, h: float, nrows: int = 1, ncols: int = 1, sharex: bool = False, **kw):
+def _new_figure(w: float, h: float, nrows: int = 1, ncols: int = 1, sharex: bool = False, margins: dict[str, float] | None = None, **kw):
+    """A figure with fixed margins (inches), no layout engine: one draw per figure."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(w, h), dpi=DPI, layout="constrained")
+    fig = Figure(figsize=(w, h), dpi=DPI)
+    m = {"left": 0.95, "right": 0.2, "top": 0.35, "bottom": 0.5, "gap": 0.9}
+    m.update(margins or {})
+    avail = h - m["top"] - m["bottom"]
+    axis_h = max((avail - (nrows - 1) * m["gap"]) / nrows, 0.1)
+    fig.subplots_adjust(left=m["left"] / w, right=1 - m["right"] / w, top=1 - m["top"] / h, bottom=m["bottom"] / h, hspace=m["gap"] / axis_h)
     axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False, **kw)
     return fig, axes.ravel()
+
+
+def _log_y(ax) -> None:
+    """A log y axis with plain ``1e-05`` labels on whole decades and no minor ticks.
+
+    The default log ticks are mathtext (``$10^{-5}$``) with minor ticks: parsing
+    and laying those out dominated the rendering time.
+    """
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(base=10.0, numticks=7))
+    ax.yaxis.set_minor_locator(NullLocator())
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"1e{round(math.log10(v)):+03d}" if v > 0 else ""))
 
 
 def _style(sim: str) -> dict[str, Any]:
     return {"color": COLOURS.get(sim, "#9467bd"), "linestyle": LINESTYLES.get(sim, "-"), "linewidth": 1.4, "label": sim}
 
 
+def _finite_range(arrays: list[np.ndarray]) -> tuple[float, float] | None:
+    vals = [a[np.isfinite(a)] for a in arrays]
+    vals = [v for v in vals if v.size]
+    if not vals:
+        return None
+    return float(min(v.min() for v in vals)), float(max(v.max() for v in vals))
+
+
+def _clipped_note(ax) -> None:
+    ax.text(0.01, 0.97, "some values beyond the axes (diverged run?)", transform=ax.transAxes, ha="left", va="top", fontsize="small", color="#c62828")
+
+
+def _limit_linear(ax, arrays: list[np.ndarray], ref: np.ndarray | None, beyond: float) -> None:
+    """Keep the axes within ``beyond`` of the reference's range, so a diverged run cannot flatten the others."""
+    rng = _finite_range(arrays)
+    if rng is None:
+        return
+    lo, hi = rng
+    anchor = _finite_range([ref]) if ref is not None else None
+    if anchor is None:
+        anchor = (0.0, 0.0)
+    clo, chi = max(lo, anchor[0] - beyond), min(hi, anchor[1] + beyond)
+    clipped = clo > lo or chi < hi or any(np.isinf(a).any() for a in arrays)
+    if clipped:
+        pad = 0.05 * max(chi - clo, 1e-12)
+        ax.set_ylim(clo - pad, chi + pad)
+        _clipped_note(ax)
+
+
+def _limit_log(ax, arrays: list[np.ndarray], top: float) -> None:
+    """Cap a log axis at ``top`` (errors or residuals larger than that mean divergence)."""
+    rng = _finite_range(arrays)
+    if rng is not None and (rng[1] > top or any(np.isinf(a).any() for a in arrays)):
+        ax.set_ylim(max(min(rng[0], top / 10), 1e-300) / 2, top)
+        _clipped_note(ax)
+
+
 def _plot_figure4(runs: dict[str, Any]):
     fig, (a1, a4) = _new_figure(8.0, 5.0, 2, 1, sharex=True)
+    n = next(iter(runs.values())).n if runs else 4
+    last = n - 1
+    series: dict[int, list[np.ndarray]] = {0: [], last: []}
     for sim, tr in runs.items():
-        t, q1, q4 = _thin(tr.t, tr.q[:, 0], tr.q[:, 3])
+        t, q1, qn = _thin(tr.t, tr.q[:, 0], tr.q[:, last])
         a1.plot(t, q1, **_style(sim))
-        a4.plot(t, q4, **_style(sim))
+        a4.plot(t, qn, **_style(sim))
+        series[0].append(q1)
+        series[last].append(qn)
+    ref = runs.get("reference")
+    for ax, j in ((a1, 0), (a4, last)):
+        _limit_linear(ax, series[j], ref.q[:, j] if ref is not None else None, beyond=math.pi)
+        ax.grid(True, alpha=0.3)
     a1.set_ylabel("θ1 (rad)")
-    a4.set_ylabel("θ4 (rad)")
+    a4.set_ylabel(f"θ{n} (rad)")
     a4.set_xlabel("t (s)")
-    a1.set_title("lq: θ1 and θ4 against time (the paper's Figure 4)")
+    a1.set_title(f"lq: θ1 and θ{n} against time (the paper's Figure 4)")
     a1.legend(loc="upper right", fontsize="small", ncol=len(runs) or 1)
-    for a in (a1, a4):
-        a.grid(True, alpha=0.3)
     return fig
 
 
@@ -332,6 +395,7 @@ def _plot_errors(per_scenario: dict[str, dict[str, Any]]):
         runs = per_scenario[scen]
         ref = runs.get("reference")
         drawn = False
+        series: list[np.ndarray] = []
         if ref is not None:
             for sim, tr in runs.items():
                 if sim == "reference":
@@ -339,11 +403,14 @@ def _plot_errors(per_scenario: dict[str, dict[str, Any]]):
                 t, e = error_series(tr, ref)
                 t, e = _thin(t, _positive(e))
                 if np.isfinite(e).any():
-                    ax.semilogy(t, e, **_style(sim))
+                    ax.plot(t, e, **_style(sim))
+                    series.append(e)
                     drawn = True
         if not drawn:
             ax.text(0.5, 0.5, "no reference or no engine trajectory", transform=ax.transAxes, ha="center", va="center")
         else:
+            _log_y(ax)
+            _limit_log(ax, series, top=10.0)
             ax.legend(loc="lower right", fontsize="small", ncol=3)
         ax.set_title(f"{scen}: max over joints of |q − q_ref|")
         ax.set_ylabel("error (rad)")
@@ -359,15 +426,19 @@ def _plot_residuals(per_scenario: dict[str, dict[str, Any]]):
     fig, axes = _new_figure(8.0, 2.6 * len(names), len(names), 1)
     for ax, scen in zip(axes, names):
         drawn = False
+        series: list[np.ndarray] = []
         for sim, tr in per_scenario[scen].items():
             if len(tr.t) < 2:
                 continue
             r, _ = residual_series(tr)
             t, r = _thin(tr.t[1:], _positive(np.abs(r)))
             if np.isfinite(r).any():
-                ax.semilogy(t, r, **_style(sim))
+                ax.plot(t, r, **_style(sim))
+                series.append(r)
                 drawn = True
         if drawn:
+            _log_y(ax)
+            _limit_log(ax, series, top=1e3)
             ax.legend(loc="lower right", fontsize="small", ncol=4)
         else:
             ax.text(0.5, 0.5, "no trajectory", transform=ax.transAxes, ha="center", va="center")
@@ -380,9 +451,14 @@ def _plot_residuals(per_scenario: dict[str, dict[str, Any]]):
 
 def _plot_drift(runs: dict[str, Any]):
     fig, (ax,) = _new_figure(8.0, 3.0)
+    series = []
     for sim, tr in runs.items():
         t, d = _thin(tr.t, tr.H - tr.H[0])
         ax.plot(t, d, **_style(sim))
+        series.append(d)
+    ref = runs.get("reference")
+    h0 = abs(float(ref.H[0])) if ref is not None and np.isfinite(ref.H[0]) else 1.0
+    _limit_linear(ax, series, np.zeros(1), beyond=max(h0, 1e-3))
     ax.set_title("passive: energy drift H(t) − H(0) (no input: should stay 0)")
     ax.set_ylabel("H − H(0) (J)")
     ax.set_xlabel("t (s)")
@@ -402,8 +478,19 @@ def _plot_snapshot(desc, traj):
     rod = float(desc.values.get("l", 0.5))
     fig, (ax,) = _new_figure(6.0, 5.5, subplot_kw={"projection": "3d"})
     cmap = colormaps["viridis"]
-    times = [s for s in SNAPSHOT_TIMES if s <= traj.t[-1] + 1e-9]
+    dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else 0.0
+    times = [s for s in SNAPSHOT_TIMES if s <= traj.t[-1] + dt]
     pts_all = []
+    # the path of the rod's tip over the whole run, thin grey
+    (t_s,) = _thin(np.arange(len(traj.t)))
+    tips = []
+    for i in t_s:
+        R4, p4 = forward_kinematics(desc, traj.q[i, :n])[-1]
+        tips.append(p4 + rod * R4[:, 0])
+    tips = np.array(tips)
+    ax.plot(tips[:, 0], tips[:, 1], tips[:, 2], "-", color="#999999", linewidth=0.8, label="rod tip path")
+    pts_all.append(tips)
+    ax.plot([0, 0], [0, 0], [-0.1, 0], "-", color="#444444", linewidth=4, label="base (frame 0)")
     for k, ts in enumerate(times):
         i = int(np.argmin(np.abs(traj.t - ts)))
         frames = forward_kinematics(desc, traj.q[i, :n])
@@ -415,7 +502,7 @@ def _plot_snapshot(desc, traj):
         ax.plot([p_last[0], tip[0]], [p_last[1], tip[1]], [p_last[2], tip[2]], "-", color=col, linewidth=2.5, label=f"t = {traj.t[i]:.2f} s")
         pts_all.append(origins)
         pts_all.append(tip[None, :])
-    pts = np.vstack(pts_all + [np.zeros((1, 3))])
+    pts = np.vstack(pts_all + [np.array([[0.0, 0.0, -0.1]])])
     centre = (pts.max(axis=0) + pts.min(axis=0)) / 2
     half = max(float((pts.max(axis=0) - pts.min(axis=0)).max()) / 2, 0.05) * 1.1
     ax.set_xlim(centre[0] - half, centre[0] + half)
@@ -556,11 +643,6 @@ def _model(doc: _Doc, report: dict[str, Any]) -> None:
         doc.para(
             f"Closed-loop pole moduli |z| (discrete, stable when < 1): {', '.join(f'{m:.4f}' for m in sorted(mods, reverse=True))}; max {mx:.6f}."
         )
-
-
-_JOINT_ROWS = [
-    ("status", None),
-]
 
 
 def _scenario_tables(doc: _Doc, report: dict[str, Any], sims: list[str], scen: str) -> None:
@@ -712,7 +794,7 @@ def render(run_dir: Path) -> list[Path]:
     matplotlib.use("Agg")
 
     run_dir = Path(run_dir)
-    report = json.loads((run_dir / "report.json").read_text())
+    report = json.loads((run_dir / "report.json").read_text(encoding="utf-8"))
     sims = _sim_names(report)
     scenarios = list(((report.get("config") or {}).get("scenarios") or {}).keys())
     if not scenarios:
@@ -725,7 +807,9 @@ def render(run_dir: Path) -> list[Path]:
         notes += n
 
     pngs: list[tuple[str, bytes, str, str]] = []  # (file, bytes, alt, section)
-    with matplotlib.rc_context({"font.size": 9, "axes.titlesize": 10, "path.simplify": True, "axes.prop_cycle": matplotlib.rcParamsDefault["axes.prop_cycle"]}):
+    rc = {"font.size": 9, "axes.titlesize": 10, "path.simplify": True, "axes.prop_cycle": matplotlib.rcParamsDefault["axes.prop_cycle"]}
+    # a diverged run holds NaN/inf: its arithmetic is expected, not worth a warning
+    with matplotlib.rc_context(rc), np.errstate(all="ignore"):
         if trajs.get("lq"):
             pngs.append(("figure4_lq_theta1_theta4.png", _png(_plot_figure4(trajs["lq"])), "lq: θ1 and θ4 against time (Figure 4)", "time"))
         err_scen = {s: trajs[s] for s in ("lq", "passive") if trajs.get(s)}
@@ -783,7 +867,7 @@ def render(run_dir: Path) -> list[Path]:
 
     foxglove = Path(__file__).with_name("mcap_README_section.md")
     if foxglove.is_file():
-        text = foxglove.read_text()
+        text = foxglove.read_text(encoding="utf-8")
         if not text.lstrip().startswith("#"):
             doc.heading(2, "Open in Foxglove", "foxglove")
         doc.raw_markdown(text)
@@ -794,6 +878,6 @@ def render(run_dir: Path) -> list[Path]:
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
         f"<title>{title}</title>\n<style>\n{_STYLE}\n</style>\n</head>\n<body>\n" + "\n".join(doc.html) + "\n</body>\n</html>\n"
     )
-    out_md = write_text(run_dir / "report.md", md)
-    out_html = write_text(run_dir / "report.html", page)
+    out_md = write_bytes(run_dir / "report.md", md.encode("utf-8"))
+    out_html = write_bytes(run_dir / "report.html", page.encode("utf-8"))
     return [out_md, out_html, *written_png]

@@ -130,3 +130,13 @@ def test_to_dict_round_trips_through_json(monkeypatch: pytest.MonkeyPatch, tmp_p
         assert m["n_energy_states"] == 5 and m["verdict"] == "ok"
         assert len(m["bodies"][0]["got"]["inertia"]) == 3
         assert any("first 5 of 20" in n for n in d["notes"])
+
+
+@pytest.mark.dart
+def test_renamed_joint_raises_description_error(tmp_path: Path) -> None:
+    require_engine("dart")
+    text = URDF.read_text().replace('name="theta4"', 'name="spin"')
+    bad = tmp_path / "renamed.urdf"
+    bad.write_text(text)
+    with pytest.raises(DescriptionError, match="theta4"):
+        run_check(DESCRIPTION, engines=("dart",), n_states=5, urdf=bad)

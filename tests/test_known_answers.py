@@ -110,8 +110,8 @@ def test_planar_2r_base_parameters(gravity, names):
     base = derive_base_parameters(desc, check_states=50)
     inertial = [p for p in base.parameters if p.kind == "inertial"]
     assert [p.name for p in inertial] == names
-    assert base.n_inertial == len(names)
-    assert base.rank == len(names)
+    assert base.n_inertial == base.rank == len(names)
+    assert base.rank_general == base.n_general
     assert not base.numeric_groupings
     expected = hand_parameters(desc)
     for p in inertial:
@@ -152,10 +152,11 @@ def hand_dynamics(p: dict[str, float], a2: float, G: float, V: np.ndarray, q, qd
         [[p["ZZR1"] + p["ZZ2"] + 2 * a2 * k, p["ZZ2"] + a2 * k], [p["ZZ2"] + a2 * k, p["ZZ2"]]]
     )
     h = -a2 * (p["MX2"] * s2 + p["MY2"] * c2)
-    Cqd = np.array([h * (2 * qd[0] * qd[1] + qd[1] ** 2), -h * qd[0] ** 2])
+    C = np.array([[h * qd[1], h * (qd[0] + qd[1])], [-h * qd[0], 0.0]])  # Christoffel symbols
+    Cqd = C @ qd
     g2 = G * (p["MX2"] * c12 - p["MY2"] * s12)
     g1 = G * (p["MXR1"] * c1 - p["MY1"] * s1) + g2
-    return M, Cqd + V * qd + np.array([g1, g2])
+    return M, Cqd + V * qd + np.array([g1, g2]), C
 
 
 def test_planar_2r_mass_matrix_and_bias_by_hand(two_r_model):
@@ -166,9 +167,10 @@ def test_planar_2r_mass_matrix_and_bias_by_hand(two_r_model):
     rng = np.random.default_rng(3)
     for _ in range(25):
         q, qd = rng.uniform(-np.pi, np.pi, 2), rng.normal(0, 2, 2)
-        M, F = hand_dynamics(p, a2, G, V, q, qd)
+        M, F, C = hand_dynamics(p, a2, G, V, q, qd)
         np.testing.assert_allclose(model.mass_matrix(q), M, rtol=1e-13, atol=1e-15)
         np.testing.assert_allclose(model.bias(q, qd), F, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(model.coriolis_matrix(q, qd), C, rtol=1e-12, atol=1e-13)
         np.testing.assert_allclose(model.gravity(q), hand_dynamics(p, a2, G, 0 * V, q, 0 * qd)[1], rtol=1e-12, atol=1e-13)
 
 
@@ -199,27 +201,28 @@ def test_pendulum_base_parameter_counts(pendulum_model):
 def test_pendulum_paper_base_parameter_counts():
     desc = load_description(ROBOTS / "scara_pendulum_paper.toml")
     base = derive_base_parameters(desc, check_states=50)
-    assert base.n_inertial == 8
-    assert base.rank_general == 18
+    assert base.n_inertial == base.rank == 8
+    assert base.rank_general == base.n_general == 18
     assert not base.numeric_groupings
+    expr = {p.name: p.expression for p in base.parameters}
+    s = desc.symbols
+    assert sp.simplify(expr["XXR4"] + expr["ZZ4"]) == 0  # J4xx = 0 in the paper
+    assert sp.simplify(expr["XXR3"] - s["rho"] * s["l"] ** 3 / 3) == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "meta['regressor_rank'] is the rank over the standard parameters the zero pattern leaves "
-        "(7; 6 for the paper's variant): with link 3 massless and the rod symmetric, XXR3 and ZZR3 "
-        "are the same expression (rho l^3/3 + ...), so the 8 base parameters are not independent "
-        "functions of the physical ones.  The docstring of BaseParameterSet.rank says it equals "
-        "n_base_inertial; one of the two must change (reported to the lead)."
-    ),
-)
-def test_pendulum_zero_pattern_rank_equals_base_count(pendulum_model):
-    assert pendulum_model.meta["regressor_rank"] == pendulum_model.meta["n_base_inertial"]
+def test_pendulum_regressor_rank_equals_base_count(pendulum_model):
+    meta = pendulum_model.meta
+    assert meta["regressor_rank"] == meta["n_base_inertial"] == 8
+    assert meta["n_base_general"] == meta["regressor_rank_general"] == 18
 
 
 def test_pendulum_zero_pattern_makes_xxr3_equal_zzr3(pendulum_model):
-    """Why the zero-pattern rank is 7: two base parameters have one expression."""
+    """With link 3 massless and the rod symmetric, XXR3 and ZZR3 have one expression.
+
+    Their regressor columns are independent (rank 8 above), but over the
+    physical parameters the zero pattern leaves only 7 combinations are
+    identifiable (6 for the paper's variant, where also XXR4 = -ZZ4).
+    """
     expr = {p["name"]: sp.sympify(p["expression"]) for p in pendulum_model.meta["base_parameters"]}
     assert sp.simplify(expr["XXR3"] - expr["ZZR3"]) == 0
 

@@ -167,6 +167,13 @@ def test_foxglove_messages_validate_against_official_schemas(mcap_file):
             "xval.Controller", "xval.Energy", "xval.Error"} <= set(seen)
 
 
+def test_messages_are_compact_canonical_json(mcap_file):
+    """Template-built and dict-built messages alike are exactly ``json.dumps`` of their content."""
+    for _, channel, message in _messages(mcap_file):
+        doc = json.loads(message.data)
+        assert message.data == json.dumps(doc, separators=(",", ":"), allow_nan=False).encode(), channel.topic
+
+
 def test_package_schemas_match_test_copies():
     pkg = REPO / "harness" / "mcap_schemas"
     for name in ("JointStates.json", "FrameTransforms.json", "SceneUpdate.json"):

@@ -387,7 +387,9 @@ def _sympy_functions(c: Case):
     base = derive_base_parameters(desc, check_states=20)
     sm = derive_model(desc, base, linearize=False)
     assert [str(s) for s in sm.a] == c.model.base_names
-    sub = desc.substitution()
+    # the friction base parameters V1.. are the same sympy symbols as the
+    # description's friction values: keep them as parameters
+    sub = {k: v for k, v in desc.substitution().items() if k not in set(sm.a)}
     args = list(sm.jv.q) + list(sm.jv.qd) + list(sm.jv.qdd) + list(sm.a)
     fns = {}
     for key in ("M", "F", "G", "phi_d", "phi_e"):
