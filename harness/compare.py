@@ -52,7 +52,7 @@ TOLERANCES: dict[str, float] = {
 
 #: Keys whose values are timing or environment: excluded from determinism
 #: and baseline comparisons.
-VOLATILE_KEYS = frozenset({"wall_s", "timings_s", "generated", "environment", "wall_per_sim_s", "cache_hit"})
+VOLATILE_KEYS = frozenset({"wall_s", "time_s", "cvodes_wall_s", "timings_s", "generated", "environment", "wall_per_sim_s", "cache_hit"})
 
 
 @dataclass
@@ -146,9 +146,14 @@ def _verdict(name: str, entry: dict[str, Any]) -> dict[str, Any]:
         if err is not None:
             parts.append(f"integration error vs reference {err:.1e} rad")
     fe = entry.get("lq_final_error_rad")
-    if fe is not None and fe > TOLERANCES["lq_final_error_rad"]:
+    if entry.get("lq_full_length") and fe is not None and fe > TOLERANCES["lq_final_error_rad"]:
         problems.append(f"lq not stabilized ({fe:.1e} rad at the end)")
     return {"agrees": not problems, "summary": ("DISAGREES: " + "; ".join(problems)) if problems else "agrees: " + ", ".join(parts)}
+
+
+def all_lq_duration(scen) -> float:
+    """Duration of the lq scenario in this run (0 if not run)."""
+    return next((s.duration for s in scen if s.name == "lq"), 0.0)
 
 
 def run_compare(opts: CompareOptions) -> dict[str, Any]:
@@ -258,6 +263,8 @@ def _build_report(opts, model, desc, controller: LQController, scen, runs, twins
             entry["cvodes_gap_rad"] = _worst([per[s].get("cvodes_gap_rad") for s in per])
         if "lq" in per:
             entry["lq_final_error_rad"] = per["lq"].get("final_error_from_op_rad")
+            # stabilization is judged on the paper's full 5 s run only
+            entry["lq_full_length"] = (per["lq"].get("duration_s") or 0.0) >= all_lq_duration(scen) - 1e-9 and all_lq_duration(scen) >= 5.0 - 1e-9
         entry["verdict"] = _verdict(sim, entry)
         engines_out[sim] = entry
     try:

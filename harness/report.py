@@ -40,6 +40,8 @@ LINESTYLES = {"reference": "-", "mujoco": "--", "dart": "-.", "bullet": ":"}
 MAX_POINTS = 600
 #: Instants (s) of the 3-D snapshot of the reference ``lq`` run.
 SNAPSHOT_TIMES = (0.0, 0.25, 0.5, 1.0, 2.0, 5.0)
+#: Samples of the rod-tip path drawn in the 3-D snapshot.
+TIP_PATH_POINTS = 150
 DPI = 100
 _PNG_META = {"Software": None}
 
@@ -81,12 +83,6 @@ def _num(v: Any, digits: int = 3) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_num(x, digits) for x in v) + "]"
     return str(v)
-
-
-def _mark(ok: Any) -> str:
-    if ok is None:
-        return "—"
-    return "✓" if ok else "✗"
 
 
 class _Doc:
@@ -472,7 +468,7 @@ def _plot_snapshot(desc, traj):
     import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3d projection)
     from matplotlib import colormaps
 
-    from symbolic.kinematics import forward_kinematics
+    from symbolic.kinematics import forward_kinematics, numeric_chain, numeric_motions
 
     n = desc.n
     rod = float(desc.values.get("l", 0.5))
@@ -481,11 +477,13 @@ def _plot_snapshot(desc, traj):
     dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else 0.0
     times = [s for s in SNAPSHOT_TIMES if s <= traj.t[-1] + dt]
     pts_all = []
-    # the path of the rod's tip over the whole run, thin grey
-    (t_s,) = _thin(np.arange(len(traj.t)))
+    # the path of the rod's tip over the whole run, thin grey; forward_kinematics
+    # re-evaluates the D-H constants with sympy (~3 ms a call): build the chain once
+    chain = numeric_chain(desc)
+    zero = np.zeros(n)
     tips = []
-    for i in t_s:
-        R4, p4 = forward_kinematics(desc, traj.q[i, :n])[-1]
+    for i in np.unique(np.linspace(0, len(traj.t) - 1, min(len(traj.t), TIP_PATH_POINTS)).astype(int)):
+        R4, p4, _, _ = numeric_motions(chain, traj.q[i, :n], zero)[-1]
         tips.append(p4 + rod * R4[:, 0])
     tips = np.array(tips)
     ax.plot(tips[:, 0], tips[:, 1], tips[:, 2], "-", color="#999999", linewidth=0.8, label="rod tip path")

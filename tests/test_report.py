@@ -79,7 +79,7 @@ def test_markdown_summary(rendered):
         assert f"](plots/{name})" in md
 
 
-def test_render_is_deterministic(rendered, tmp_path):
+def test_render_is_deterministic(rendered):
     run_dir, paths = rendered
     before = {p.name: p.read_bytes() for p in paths}
     again = render(run_dir)

@@ -143,6 +143,24 @@ class BulletEngine:
         self._settings = self._describe_settings(g, raw)
         self._tau = np.zeros(self.n)
         self._dyn = [p.getDynamicsInfo(self._scratch.body, k, physicsClientId=self._scratch.cid) for k in self._link_ids]
+        try:
+            self._check_loaded()
+        except DescriptionError:
+            self.close()
+            raise
+
+    def _check_loaded(self) -> None:
+        """Refuse what Bullet loads without complaint but cannot simulate (it would fail mid-query)."""
+        c = self._scratch
+        for k, dyn in zip(self._link_ids, self._dyn):
+            name = "base" if k < 0 else p.getJointInfo(c.body, k, physicsClientId=c.cid)[12].decode()
+            mass, inertia = float(dyn[0]), np.asarray(dyn[2], dtype=float)
+            if not (np.isfinite(mass) and mass >= 0.0 and np.all(np.isfinite(inertia)) and np.all(inertia >= 0.0)):
+                raise DescriptionError(self.model_path, f"link {name} inertial", f"expected a finite mass >= 0 kg and inertia >= 0, got mass {mass!r}, principal inertia {inertia.tolist()}")
+        for j, dj in zip(self._joints, self.desc.joints):
+            axis = np.asarray(p.getJointInfo(c.body, j, physicsClientId=c.cid)[13], dtype=float)
+            if not (np.all(np.isfinite(axis)) and np.linalg.norm(axis) > 0.0):
+                raise DescriptionError(self.model_path, f"joint {dj.name} axis", f"expected a non-zero axis, got {axis.tolist()}")
 
     def _describe_settings(self, g: np.ndarray, raw: frozenset[str]) -> dict[str, Setting]:
         s: dict[str, Setting] = {

@@ -1,0 +1,306 @@
+"""Benchmark of the symbolic core: derivation, compilation, cache, evaluation.
+
+Run from the repository root::
+
+    python benchmarks/bench_symbolic.py [--runs 5] [--chains 2,4,6,8] [--skip-6r]
+
+Every cold figure is measured in a fresh subprocess with its own empty
+``XVAL_CACHE_DIR`` (the median of ``--runs`` processes; interpreter start-up
+and imports are excluded unless a row says otherwise).  The evaluation figures
+(one forward-dynamics call from Python through the compiled code, and one
+``mj_forward`` of MuJoCo on the committed MJCF of the same robot) are medians of
+``--runs`` timing loops in one process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PENDULUM = ROOT / "symbolic" / "robots" / "scara_pendulum.toml"
+INDUSTRIAL = ROOT / "symbolic" / "robots" / "industrial_6r.toml"
+MJCF = ROOT / "mjcf" / "scara_pendulum" / "scara_pendulum.xml"
+
+# --------------------------------------------------------------------------- child tasks
+
+CHILD = textwrap.dedent(
+    r"""
+    import json, sys, time
+    t_start = time.perf_counter()
+    task, path = sys.argv[1], sys.argv[2]
+    out = {}
+    if task == "derive":
+        from symbolic.description import load_description
+        from symbolic.base_parameters import derive_base_parameters
+        from symbolic.dynamics import derive_model
+        out["imports"] = time.perf_counter() - t_start
+        t0 = time.perf_counter()
+        desc = load_description(path)
+        t1 = time.perf_counter()
+        base = derive_base_parameters(desc)
+        t2 = time.perf_counter()
+        model = derive_model(desc, base, linearize=True)
+        t3 = time.perf_counter()
+        out.update(total=t3 - t0, description=t1 - t0, base_parameters=t2 - t1, eom_and_linearization=t3 - t2,
+                   n_base=len(base.parameters), n_base_inertial=base.n_inertial, rank=base.rank,
+                   rank_general=base.rank_general)
+    elif task == "compile":
+        from symbolic.model import load_model
+        out["imports"] = time.perf_counter() - t_start
+        t0 = time.perf_counter()
+        m = load_model(path)
+        out["load_model_cold"] = time.perf_counter() - t0
+        assert m.meta["cache_hit"] is False and m.backend == "c"
+        ts = m.meta["timings_s"]
+        for k in ("derivation", "base_parameters", "equations_of_motion", "casadi_functions", "c_generation", "c_compilation"):
+            out[k] = ts.get(k, float("nan"))
+        t0 = time.perf_counter()
+        m2 = load_model(path)
+        out["warm_same_process"] = time.perf_counter() - t0
+        assert m2.meta["cache_hit"] is True
+    elif task == "warm":
+        from symbolic.model import load_model
+        out["imports"] = time.perf_counter() - t_start
+        t0 = time.perf_counter()
+        m = load_model(path)
+        out["warm_new_process"] = time.perf_counter() - t0
+        assert m.meta["cache_hit"] is True
+        out["sympy_imported"] = "sympy" in sys.modules
+        out["casadi_imported"] = "casadi" in sys.modules
+    out["process"] = time.perf_counter() - t_start
+    print("RESULT " + json.dumps(out))
+    """
+)
+
+
+def run_child(task: str, path: Path, cache: Path, timeout: float = 3600.0) -> dict:
+    env = dict(os.environ)
+    env["XVAL_CACHE_DIR"] = str(cache)
+    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", CHILD, task, str(path)], env=env, capture_output=True, text=True, timeout=timeout)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{task} {path} failed:\n{proc.stderr[-3000:]}")
+    line = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")][-1]
+    res = json.loads(line[len("RESULT "):])
+    res["wall_with_interpreter"] = wall
+    return res
+
+
+# --------------------------------------------------------------------------- generated chains
+
+
+def chain_toml(n: int) -> str:
+    """An n-joint revolute chain: alpha alternates 0 and pi/2, a and d nonzero; general inertias."""
+    import numpy as np
+
+    rng = np.random.default_rng(100 + n)
+    lines = [
+        'schema = "xval.robot/1"',
+        "[robot]",
+        f'name = "chain{n}"',
+        "gravity = [0.0, 0.0, -9.81]",
+        f"op = [{', '.join(['0.0'] * 2 * n)}]",
+        f"actuated = {list(range(1, n + 1))}",
+        "[parameters]",
+    ]
+    for k in range(n):
+        lines += [
+            "[[joints]]",
+            f'name = "j{k + 1}"',
+            'type = "revolute"',
+            f"a = {0.1 + 0.05 * k!r}",
+            f"d = {0.05 + 0.02 * k!r}",
+            f'alpha = "{"0" if k % 2 == 0 else "pi/2"}"',
+            "friction = 0.05",
+        ]
+    for k in range(n):
+        p1, p2 = rng.uniform(0.01, 0.05, 2)
+        p3 = rng.uniform(abs(p1 - p2) + 1e-3, p1 + p2 - 1e-3)
+        Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
+        Q = Q * np.sign(np.diag(R))
+        J = Q @ np.diag([p1, p2, p3]) @ Q.T
+        J = (J + J.T) / 2
+        rows = ", ".join("[" + ", ".join(repr(float(J[i, c])) for c in range(3)) + "]" for i in range(3))
+        com = ", ".join(repr(float(c)) for c in rng.uniform(-0.1, 0.1, 3))
+        lines += ["[[links]]", f'name = "b{k + 1}"', f"mass = {float(rng.uniform(0.5, 3.0))!r}", f"com = [{com}]", f"inertia = [{rows}]"]
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def time_per_call(fn, target_s: float = 0.25) -> float:
+    fn()
+    k = 1
+    while True:
+        t0 = time.perf_counter()
+        for _ in range(k):
+            fn()
+        dt = time.perf_counter() - t0
+        if dt > target_s:
+            return dt / k
+        k *= 4
+
+
+def evaluation(runs: int, cache: Path) -> dict:
+    os.environ["XVAL_CACHE_DIR"] = str(cache)
+    sys.path.insert(0, str(ROOT))
+    import numpy as np
+
+    from symbolic.model import load_model
+
+    m = load_model(PENDULUM)
+    q = np.array([0.1, 1.4, 1.6, 0.05])
+    qd = np.array([0.2, -0.1, 0.3, 0.1])
+    tau = np.array([0.01, -0.02, 0.0, 0.0])
+    out = {"xval_fd": [time_per_call(lambda: m.forward_dynamics(q, qd, tau)) for _ in range(runs)]}
+    Q = np.tile(q, (10000, 1))
+    out["xval_batch_mass_matrices_per_state"] = [time_per_call(lambda: m.mass_matrices(Q)) / 10000 for _ in range(runs)]
+    try:
+        import mujoco
+    except ImportError:
+        return out
+    mm = mujoco.MjModel.from_xml_path(str(MJCF))
+    md = mujoco.MjData(mm)
+    md.qpos[:] = q[: mm.nq] if mm.nq == 4 else md.qpos
+    md.qvel[:] = qd[: mm.nv] if mm.nv == 4 else md.qvel
+    out["mujoco_mj_forward"] = [time_per_call(lambda: mujoco.mj_forward(mm, md)) for _ in range(runs)]
+    out["mujoco_nq"] = mm.nq
+    return out
+
+
+# --------------------------------------------------------------------------- report
+
+
+def machine() -> list[str]:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    vers = {"python": platform.python_version()}
+    for mod in ("sympy", "casadi", "numpy", "mujoco"):
+        try:
+            vers[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001 - report what is missing
+            vers[mod] = "not installed"
+    return [
+        f"platform : {platform.platform()}",
+        f"cpu      : {cpu}",
+        f"cores    : {os.cpu_count()} (logical)",
+        "versions : " + ", ".join(f"{k} {v}" for k, v in vers.items()),
+    ]
+
+
+def fmt(seconds: float) -> str:
+    if seconds != seconds:
+        return "n/a"
+    if seconds >= 1.0:
+        return f"{seconds:8.2f} s "
+    if seconds >= 1e-3:
+        return f"{seconds * 1e3:8.2f} ms"
+    return f"{seconds * 1e6:8.2f} us"
+
+
+class Table:
+    def __init__(self) -> None:
+        self.rows: list[tuple[str, str, str, str, str]] = []
+
+    def add(self, label: str, values: list[float], note: str = "") -> None:
+        vals = [v for v in values if v == v]
+        if not vals:
+            self.rows.append((label, "n/a", "", "", note))
+            return
+        self.rows.append((label, fmt(statistics.median(vals)), fmt(min(vals)), fmt(max(vals)), f"n={len(vals)} {note}".strip()))
+
+    def text(self) -> str:
+        w = max(len(r[0]) for r in self.rows)
+        head = f"{'':{w}}  {'median':>11}  {'min':>11}  {'max':>11}"
+        lines = [head, "-" * len(head)]
+        lines += [f"{r[0]:{w}}  {r[1]:>11}  {r[2]:>11}  {r[3]:>11}  {r[4]}" for r in self.rows]
+        return "\n".join(lines)
+
+
+def cold_series(task: str, path: Path, runs: int, tmp: Path, label: str) -> list[dict]:
+    out = []
+    for k in range(runs):
+        cache = tmp / f"{label}-{task}-{k}"
+        out.append(run_child(task, path, cache))
+        print(f"  {label} {task} run {k + 1}/{runs}: {out[-1].get('total', out[-1].get('load_model_cold', 0)):.2f} s", file=sys.stderr, flush=True)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--chains", default="2,4,6,8")
+    ap.add_argument("--skip-6r", action="store_true")
+    args = ap.parse_args()
+    runs = max(1, args.runs)
+    print("\n".join(machine()))
+    print()
+    t = Table()
+    notes: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="xval-bench-") as tmp_s:
+        tmp = Path(tmp_s)
+        # ---- the pendulum
+        d = cold_series("derive", PENDULUM, runs, tmp, "pendulum")
+        t.add("pendulum: cold derivation (base params + EoM + A,B)", [r["total"] for r in d])
+        t.add("  of which base parameters", [r["base_parameters"] for r in d])
+        t.add("  of which EoM + linearization", [r["eom_and_linearization"] for r in d])
+        c = cold_series("compile", PENDULUM, runs, tmp, "pendulum")
+        t.add("pendulum: cold load_model (derive + C gen + compile)", [r["load_model_cold"] for r in c])
+        t.add("  of which C generation", [r["c_generation"] for r in c])
+        t.add("  of which C compilation", [r["c_compilation"] for r in c])
+        t.add("pendulum: warm load_model, same process", [r["warm_same_process"] for r in c])
+        w = [run_child("warm", PENDULUM, tmp / f"pendulum-compile-{k}") for k in range(runs)]
+        t.add("pendulum: warm load_model, new process", [r["warm_new_process"] for r in w])
+        t.add("  new process incl. imports of symbolic.model", [r["process"] for r in w])
+        t.add("  new process incl. interpreter start", [r["wall_with_interpreter"] for r in w])
+        if any(r["sympy_imported"] or r["casadi_imported"] for r in w):
+            notes.append("warm load imported sympy or casadi")
+        # ---- evaluation vs MuJoCo
+        ev = evaluation(runs, tmp / "pendulum-compile-0")
+        t.add("pendulum: forward_dynamics, one call from Python (C)", ev["xval_fd"])
+        t.add("pendulum: mass matrix per state, batch of 10000 (C)", ev["xval_batch_mass_matrices_per_state"])
+        if "mujoco_mj_forward" in ev:
+            t.add("pendulum: MuJoCo mj_forward, one call", ev["mujoco_mj_forward"], f"(nq={ev['mujoco_nq']})")
+            ratio = statistics.median(ev["xval_fd"]) / statistics.median(ev["mujoco_mj_forward"])
+            notes.append(f"forward dynamics xval/MuJoCo time ratio = {ratio:.2f}")
+        # ---- the industrial arm
+        if not args.skip_6r:
+            d6 = cold_series("derive", INDUSTRIAL, runs, tmp, "6r")
+            t.add("PUMA 560 (6R): cold derivation (base + EoM + A,B)", [r["total"] for r in d6], f"n_base_inertial={d6[0]['n_base_inertial']}")
+            t.add("  of which base parameters", [r["base_parameters"] for r in d6])
+            c6 = cold_series("compile", INDUSTRIAL, runs, tmp, "6r")
+            t.add("PUMA 560 (6R): cold load_model (+ C gen + compile)", [r["load_model_cold"] for r in c6])
+            t.add("  of which C compilation", [r["c_compilation"] for r in c6])
+            notes.append(f"PUMA 560: {d6[0]['n_base_inertial']} base inertial parameters, rank {d6[0]['rank']}, general rank {d6[0]['rank_general']}")
+        # ---- generated chains
+        for n in [int(x) for x in args.chains.split(",") if x.strip()]:
+            path = tmp / f"chain{n}.toml"
+            path.write_text(chain_toml(n))
+            dn = cold_series("derive", path, runs, tmp, f"chain{n}")
+            t.add(f"chain of {n} joints: cold derivation", [r["total"] for r in dn], f"n_base={dn[0]['n_base']}")
+    print(t.text())
+    for n in notes:
+        print("note: " + n)
+
+
+if __name__ == "__main__":
+    main()
