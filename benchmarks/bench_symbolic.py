@@ -49,11 +49,18 @@ CHILD = textwrap.dedent(
         t1 = time.perf_counter()
         base = derive_base_parameters(desc)
         t2 = time.perf_counter()
-        model = derive_model(desc, base, linearize=True)
+        out.update(description=t1 - t0, base_parameters=t2 - t1, n_base=len(base.parameters),
+                   n_base_inertial=base.n_inertial, rank=base.rank, rank_general=base.rank_general)
+        print("PARTIAL " + json.dumps(out), flush=True)
+        # derive_model(desc, base) in two timed steps: EoM, then the linearization (eq. 6)
+        from symbolic.dynamics import linearize_at
+        model = derive_model(desc, base, linearize=False)
         t3 = time.perf_counter()
-        out.update(total=t3 - t0, description=t1 - t0, base_parameters=t2 - t1, eom_and_linearization=t3 - t2,
-                   n_base=len(base.parameters), n_base_inertial=base.n_inertial, rank=base.rank,
-                   rank_general=base.rank_general)
+        out["eom"] = t3 - t2
+        print("PARTIAL " + json.dumps(out), flush=True)
+        A, B, tau_op = linearize_at(desc, model.jv, model.M, model.F)
+        t4 = time.perf_counter()
+        out.update(total=t4 - t0, linearization=t4 - t3)
     elif task == "compile":
         from symbolic.model import load_model
         out["imports"] = time.perf_counter() - t_start
@@ -88,7 +95,14 @@ def run_child(task: str, path: Path, cache: Path, timeout: float = 3600.0) -> di
     env["XVAL_CACHE_DIR"] = str(cache)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", CHILD, task, str(path)], env=env, capture_output=True, text=True, timeout=timeout)
+    try:
+        proc = subprocess.run([sys.executable, "-c", CHILD, task, str(path)], env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired as exc:
+        text = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        partial = [l for l in text.splitlines() if l.startswith("PARTIAL ")]
+        res = json.loads(partial[-1][len("PARTIAL "):]) if partial else {}
+        res["timeout"] = timeout
+        return res
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"{task} {path} failed:\n{proc.stderr[-3000:]}")
@@ -236,13 +250,33 @@ class Table:
         return "\n".join(lines)
 
 
-def cold_series(task: str, path: Path, runs: int, tmp: Path, label: str) -> list[dict]:
+def cold_series(task: str, path: Path, runs: int, tmp: Path, label: str, timeout: float) -> list[dict]:
+    """``runs`` fresh processes on empty caches; stop early after a timeout."""
     out = []
     for k in range(runs):
         cache = tmp / f"{label}-{task}-{k}"
-        out.append(run_child(task, path, cache))
-        print(f"  {label} {task} run {k + 1}/{runs}: {out[-1].get('total', out[-1].get('load_model_cold', 0)):.2f} s", file=sys.stderr, flush=True)
+        res = run_child(task, path, cache, timeout=timeout)
+        out.append(res)
+        shown = res.get("total", res.get("load_model_cold", float("nan")))
+        print(f"  {label} {task} run {k + 1}/{runs}: " + (f"timeout after {timeout:.0f} s" if "timeout" in res else f"{shown:.2f} s"), file=sys.stderr, flush=True)
+        if "timeout" in res:
+            break
     return out
+
+
+def col(rs: list[dict], key: str) -> list[float]:
+    return [r.get(key, float("nan")) for r in rs]
+
+
+def add_derivation(t: "Table", label: str, d: list[dict], timeout: float, extra: str = "") -> None:
+    if any("timeout" in r for r in d):
+        t.rows.append((label, f"> {timeout:.0f} s", "", "", f"timeout; {extra}".strip("; ")))
+    else:
+        t.add(label, col(d, "total"), extra)
+    t.add("  of which base parameters", col(d, "base_parameters"))
+    t.add("  of which EoM (M, F, regressors)", col(d, "eom"))
+    if not any("timeout" in r for r in d):
+        t.add("  of which linearization (A, B symbolic in a)", col(d, "linearization"))
 
 
 def main() -> None:
@@ -250,28 +284,28 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--chains", default="2,4,6,8")
     ap.add_argument("--skip-6r", action="store_true")
+    ap.add_argument("--timeout", type=float, default=1200.0, help="per cold process, s")
     args = ap.parse_args()
     runs = max(1, args.runs)
     print("\n".join(machine()))
     print()
     t = Table()
     notes: list[str] = []
+    to = args.timeout
     with tempfile.TemporaryDirectory(prefix="xval-bench-") as tmp_s:
         tmp = Path(tmp_s)
         # ---- the pendulum
-        d = cold_series("derive", PENDULUM, runs, tmp, "pendulum")
-        t.add("pendulum: cold derivation (base params + EoM + A,B)", [r["total"] for r in d])
-        t.add("  of which base parameters", [r["base_parameters"] for r in d])
-        t.add("  of which EoM + linearization", [r["eom_and_linearization"] for r in d])
-        c = cold_series("compile", PENDULUM, runs, tmp, "pendulum")
-        t.add("pendulum: cold load_model (derive + C gen + compile)", [r["load_model_cold"] for r in c])
-        t.add("  of which C generation", [r["c_generation"] for r in c])
-        t.add("  of which C compilation", [r["c_compilation"] for r in c])
-        t.add("pendulum: warm load_model, same process", [r["warm_same_process"] for r in c])
+        d = cold_series("derive", PENDULUM, runs, tmp, "pendulum", to)
+        add_derivation(t, "pendulum: cold derivation (base + EoM + A,B)", d, to)
+        c = cold_series("compile", PENDULUM, runs, tmp, "pendulum", to)
+        t.add("pendulum: cold load_model (derive + C gen + compile)", col(c, "load_model_cold"))
+        t.add("  of which C generation", col(c, "c_generation"))
+        t.add("  of which C compilation", col(c, "c_compilation"))
+        t.add("pendulum: warm load_model, same process", col(c, "warm_same_process"))
         w = [run_child("warm", PENDULUM, tmp / f"pendulum-compile-{k}") for k in range(runs)]
-        t.add("pendulum: warm load_model, new process", [r["warm_new_process"] for r in w])
-        t.add("  new process incl. imports of symbolic.model", [r["process"] for r in w])
-        t.add("  new process incl. interpreter start", [r["wall_with_interpreter"] for r in w])
+        t.add("pendulum: warm load_model, new process", col(w, "warm_new_process"))
+        t.add("  new process incl. imports of symbolic.model", col(w, "process"))
+        t.add("  new process incl. interpreter start", col(w, "wall_with_interpreter"))
         if any(r["sympy_imported"] or r["casadi_imported"] for r in w):
             notes.append("warm load imported sympy or casadi")
         # ---- evaluation vs MuJoCo
@@ -281,22 +315,25 @@ def main() -> None:
         if "mujoco_mj_forward" in ev:
             t.add("pendulum: MuJoCo mj_forward, one call", ev["mujoco_mj_forward"], f"(nq={ev['mujoco_nq']})")
             ratio = statistics.median(ev["xval_fd"]) / statistics.median(ev["mujoco_mj_forward"])
-            notes.append(f"forward dynamics xval/MuJoCo time ratio = {ratio:.2f}")
+            notes.append(f"one forward-dynamics call: xval / MuJoCo mj_forward time ratio = {ratio:.2f}")
         # ---- the industrial arm
         if not args.skip_6r:
-            d6 = cold_series("derive", INDUSTRIAL, runs, tmp, "6r")
-            t.add("PUMA 560 (6R): cold derivation (base + EoM + A,B)", [r["total"] for r in d6], f"n_base_inertial={d6[0]['n_base_inertial']}")
-            t.add("  of which base parameters", [r["base_parameters"] for r in d6])
-            c6 = cold_series("compile", INDUSTRIAL, runs, tmp, "6r")
-            t.add("PUMA 560 (6R): cold load_model (+ C gen + compile)", [r["load_model_cold"] for r in c6])
-            t.add("  of which C compilation", [r["c_compilation"] for r in c6])
-            notes.append(f"PUMA 560: {d6[0]['n_base_inertial']} base inertial parameters, rank {d6[0]['rank']}, general rank {d6[0]['rank_general']}")
+            d6 = cold_series("derive", INDUSTRIAL, runs, tmp, "6r", to)
+            add_derivation(t, "PUMA 560 (6R): cold derivation (base + EoM + A,B)", d6, to, f"n_base={d6[0].get('n_base')}")
+            notes.append(
+                f"PUMA 560: {d6[0].get('n_base_inertial')} base inertial parameters, rank {d6[0].get('rank')}, "
+                f"general rank {d6[0].get('rank_general')}"
+            )
+            if not any("timeout" in r for r in d6):
+                c6 = cold_series("compile", INDUSTRIAL, runs, tmp, "6r", to)
+                t.add("PUMA 560 (6R): cold load_model (+ C gen + compile)", col(c6, "load_model_cold"))
+                t.add("  of which C compilation", col(c6, "c_compilation"))
         # ---- generated chains
         for n in [int(x) for x in args.chains.split(",") if x.strip()]:
             path = tmp / f"chain{n}.toml"
             path.write_text(chain_toml(n))
-            dn = cold_series("derive", path, runs, tmp, f"chain{n}")
-            t.add(f"chain of {n} joints: cold derivation", [r["total"] for r in dn], f"n_base={dn[0]['n_base']}")
+            dn = cold_series("derive", path, runs, tmp, f"chain{n}", to)
+            add_derivation(t, f"chain of {n} joints: cold derivation", dn, to, f"n_base={dn[0].get('n_base')}")
     print(t.text())
     for n in notes:
         print("note: " + n)

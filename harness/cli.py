@@ -306,6 +306,118 @@ def log_summary(file: Path) -> None:
     sys.exit(0 if s.get("ok", True) else 1)
 
 
+@cli.command()
+@click.argument("robot", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--engines", "engines_opt", default="mujoco,dart,bullet", show_default=True, help="Comma-separated engines.")
+@click.option("--integrators", "integrators_opt", default=",".join(INTEGRATORS), show_default=True, help="MuJoCo's integrators (DART and Bullet have only semi-implicit Euler).")
+@click.option("--substeps", "substeps_opt", default="1,2,4,8,16,32,64", show_default=True, help="Comma-separated engine steps per control period.")
+@click.option("--scenario", "scenario_opt", default="lq,passive", show_default=True, help="Comma-separated scenarios.")
+@click.option("--duration", type=float, default=None, help="Override every scenario's duration (s, > 0).")
+@click.option("--jobs", type=int, default=None, help="Local worker processes (default: the CPU count).")
+@click.option("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT instead of the local pool.")
+@click.option("--perturb", type=float, default=0.0, show_default=True, help="Monte Carlo: relative range of the inertial parameters (0.05 = ±5%).")
+@click.option("--samples", type=int, default=4, show_default=True, help="Monte Carlo samples (with --perturb).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Monte Carlo seed.")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("reports/sweep"), show_default=True, help="Output folder.")
+@click.option("--json", "as_json", is_flag=True, help="Print sweep.json to stdout.")
+def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, duration, jobs, scheduler, perturb, samples, seed, out, as_json) -> None:
+    """Convergence sweep: engines x integrators x step sizes x scenarios, fitted orders, Pareto view.
+
+    \b
+    Examples:
+      xval sweep --jobs 2
+      xval sweep --engines mujoco --integrators euler,rk4 --scenario passive --substeps 2,4,8,16
+      xval sweep --scheduler tcp://127.0.0.1:8786 --perturb 0.05 --samples 4
+    Exit 1 when a fitted order is outside its band or the Monte Carlo check disagrees.
+    """
+    from harness.scenarios import load_scenarios
+    from harness.sweep import SweepOptions, orders_table, run_sweep
+
+    engines = _split(engines_opt, ("mujoco", "dart", "bullet"), "engines")
+    integrators = _split(integrators_opt, INTEGRATORS, "integrators")
+    scen_names = _split(scenario_opt, tuple(load_scenarios()), "scenarios")
+    try:
+        subs = tuple(int(v) for v in substeps_opt.split(",") if v.strip())
+    except ValueError:
+        raise UsageError(f"--substeps expects comma-separated positive integers, got {substeps_opt!r}") from None
+    if not subs or any(s < 1 for s in subs) or len(set(subs)) != len(subs):
+        raise UsageError(f"--substeps expects distinct positive integers, got {substeps_opt!r}")
+    if duration is not None and not duration > 0:
+        raise UsageError(f"--duration must be positive, got {duration}")
+    if jobs is not None and jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {jobs}")
+    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+        raise UsageError(f"--scheduler expects an address like tcp://HOST:PORT, got {scheduler!r}")
+    if not 0.0 <= perturb < 1.0:
+        raise UsageError(f"--perturb must be in [0, 1), got {perturb}")
+    if samples < 0:
+        raise UsageError(f"--samples must be >= 0, got {samples}")
+    _writable_folder(out)
+    rep = run_sweep(SweepOptions(robot=robot, engines=engines, integrators=integrators, substeps=subs, scenarios=scen_names, duration=duration, jobs=jobs, scheduler=scheduler, perturb=perturb, samples=samples, seed=seed, out=out))
+    if as_json:
+        click.echo((out / "sweep.json").read_text())
+    else:
+        rows = orders_table(rep)
+        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+        for r in rows:
+            click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths)))
+        click.echo(f"cells: {rep['grid']['cells']}, failed: {len(rep['failed_cells'])}, diverged: {len(rep['diverged_cells'])}; {rep['timings_s']['total']:.1f} s")
+        mc = rep.get("monte_carlo")
+        if mc:
+            w = mc["worst"]
+            click.echo(f"monte carlo: {'all agree' if mc['agree'] else 'DISAGREEMENT'}; worst sample {w.get('sample')} max rel error {w.get('max_rel_error')} {w.get('error', '')}")
+        click.echo(f"report: {out / 'sweep.html'}")
+    sys.exit(0 if rep["ok"] else 1)
+
+
+@cli.command()
+@click.argument("robot", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--engines", "engines_opt", default="mujoco,dart,bullet", show_default=True, help="Comma-separated engines.")
+@click.option("--model", "model_opt", default="both", show_default=True, help="dynamic (eq. 5), energy (eq. 1) or both.")
+@click.option("--noise", "noise_opt", default="1e-5,1e-4,1e-3", show_default=True, help="Comma-separated noise levels (q in rad; tau relative to its rms); 0 alone skips the study.")
+@click.option("--duration", type=float, default=10.0, show_default=True, help="Run length (s, > 0).")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("reports/latest"), show_default=True, help="Folder for identification.json and identification.html.")
+@click.option("--json", "as_json", is_flag=True, help="Print identification.json to stdout instead of the summary.")
+def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json) -> None:
+    """Identify the base parameters from each engine's data; exit 1 if any misses its declared tolerance.
+
+    \b
+    Examples:
+      xval identify                                   # all engines, both models, noise study
+      xval identify --engines mujoco --model dynamic --noise 0
+    """
+    from harness.identify import identify as run_identify
+
+    engines = _split(engines_opt, ("mujoco", "dart", "bullet"), "engines")
+    if model_opt not in ("dynamic", "energy", "both"):
+        raise UsageError(f"--model must be dynamic, energy or both, got {model_opt!r}")
+    try:
+        noise = tuple(float(v) for v in noise_opt.split(",") if v.strip())
+    except ValueError:
+        raise UsageError(f"--noise must be comma-separated numbers, got {noise_opt!r}") from None
+    if any(not (v >= 0 and v < float("inf")) for v in noise):
+        raise UsageError(f"--noise levels must be finite and >= 0, got {noise_opt!r}")
+    if not duration > 0:
+        raise UsageError(f"--duration must be positive, got {duration}")
+    _writable_folder(out)
+    res = run_identify(robot or _default_robot(), engines, model_opt, tuple(v for v in noise if v > 0), out, duration=duration)
+    if as_json:
+        click.echo(json.dumps(res, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
+    else:
+        cn = res["condition_number"]
+        click.echo(f"excitation: cond {cn['before']:.3g} -> {cn['after']:.3g}")
+        for e, r in res["engines"].items():
+            for m in ("dynamic", "energy"):
+                if m in r:
+                    nc = res["negative_control"][e][m]
+                    click.echo(f"{e:7s} {m:8s} max error {r[m]['max_abs_error']:.2e} (tol {r[m]['tolerance']:g}) {'ok' if r[m]['within_tolerance'] else 'FAIL'}"
+                               f"  negative control: residual x{nc['without_MXR2']['residual_ratio']:.3g} without MXR2, x{nc['ZZR2_printed']['residual_ratio']:.3g} printed ZZR2")
+        for e, why in res["unavailable"].items():
+            click.echo(f"{e:7s} unavailable: {why}")
+        click.echo(f"identification: {out / 'identification.json'}")
+    sys.exit(0 if res["ok"] else 1)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI, turning user errors into a message and exit code 2."""
     try:

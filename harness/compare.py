@@ -23,12 +23,13 @@ import numpy as np
 
 from harness import __version__
 from harness.atomic import write_text
-from harness.controller import LQController, design_lq
+from harness.controller import LQController, design_lq_cached
 from harness.metrics import control_effort, energy_balance, model_energy_gap, trajectory_errors
 from harness.results import RunResult
 from harness.run_files import write_run_files
 from harness.scenarios import load_scenarios
 from harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, run_engine, run_lockstep, run_reference, scheme_for
+from symbolic.errors import XvalError
 from symbolic.model import DEFAULT_ROBOT, load_model
 
 SCHEMA_VERSION = 1
@@ -172,7 +173,7 @@ def run_compare(opts: CompareOptions) -> dict[str, Any]:
         s = all_scenarios[name]
         scen.append(s.with_duration(opts.duration) if opts.duration else s)
     A, B = model.linearization()
-    controller = design_lq(A, B, model.op, model.actuated, model.key)
+    controller = design_lq_cached(A, B, model.op, model.actuated, model.key)
     cfg = RunConfig(dt=controller.dt, substeps=opts.substeps, integrator=opts.integrator, timeout_s=opts.timeout_s, engine_steps=opts.engine_steps)
     ref_cfg = RunConfig(dt=controller.dt, timeout_s=opts.timeout_s)
 
@@ -305,14 +306,20 @@ def _build_report(opts, model, desc, controller: LQController, scen, runs, twins
     }
 
 
+class RunWriteError(XvalError):
+    """The run folder could not be written (disk full, permissions); nothing was published."""
+
+    exit_code = 2
+
+
 def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) -> None:
     out = Path(opts.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
     try:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
         t = time.perf_counter()
         controller.save(tmp / "ctrl.json")
         for scen_name, sims in runs.items():
@@ -352,6 +359,11 @@ def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) ->
                 pass
             timings["render"] = time.perf_counter() - t
         _publish(tmp, out)
+    except OSError as exc:  # a full disk, a vanished folder: one message, the previous run kept
+        shutil.rmtree(tmp, ignore_errors=True)
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        raise RunWriteError(f"cannot write the run folder {out}: {exc.strerror or exc}{where}; "
+                            f"nothing was published, and {out} holds the previous run (if any) unchanged") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -360,10 +372,17 @@ def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) ->
 def _publish(tmp: Path, out: Path) -> None:
     """Replace ``out`` by the complete folder ``tmp`` (two renames)."""
     trash = out.with_name(f".{out.name}.old-{os.getpid()}")
+    moved = False
     if out.exists():
         os.replace(out, trash)
-    os.replace(tmp, out)
-    if trash.exists():
+        moved = True
+    try:
+        os.replace(tmp, out)
+    except BaseException:
+        if moved:  # put the previous run back under its name
+            os.replace(trash, out)
+        raise
+    if moved:
         shutil.rmtree(trash, ignore_errors=True)
 
 

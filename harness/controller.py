@@ -63,6 +63,7 @@ class LQController:
     Gamma: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     P: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     poles: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    designed_with: str = ""
 
     @property
     def n(self) -> int:
@@ -78,6 +79,7 @@ class LQController:
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form: F, dt, op, Q, R, the model hash and the closed-loop poles."""
         return {
+            "designed_with": self.designed_with,
             "kind": "discrete-lq",
             "F": self.F.tolist(),
             "dt": self.dt,
@@ -160,4 +162,79 @@ def design_lq(
         Gamma=Gamma,
         P=np.asarray(P),
         poles=np.asarray(poles),
+        designed_with=f"python-control {control.__version__} (c2d zoh, dlqr)",
     )
+
+
+def design_lq_cached(
+    A: np.ndarray,
+    B: np.ndarray,
+    op: np.ndarray,
+    actuated: tuple[int, ...],
+    model_key: str,
+    *,
+    dt: float = PAPER_DT,
+    Q: tuple[float, ...] = PAPER_Q,
+    R: tuple[float, ...] = PAPER_R,
+) -> LQController:
+    """:func:`design_lq`, remembered in the model cache like the seed's ``ctrl.mx``.
+
+    Importing python-control costs about 1-2 s; the design depends only on
+    the model and the weights, so it is stored under a hash of
+    ``(model_key, A, B, op, dt, Q, R)`` and redone when any of them changes
+    (the paper's Makefile rule ``ctrl.mx: lin.mm ... A.mmx B.mmx``).  A
+    corrupt entry is ignored and rewritten.
+    """
+    import hashlib
+
+    from symbolic.cache import cache_root
+
+    h = hashlib.sha256()
+    for part in (model_key, repr(float(dt)), repr(tuple(map(float, Q))), repr(tuple(map(float, R))), repr(tuple(actuated))):
+        h.update(part.encode() + b"\0")
+    for arr in (A, B, op):
+        h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+    key = h.hexdigest()
+    path = cache_root() / "controllers" / f"{key}.json"
+    try:
+        d = json.loads(path.read_text())
+        if d.get("key") == key:
+            return LQController(
+                F=np.array(d["F"]),
+                dt=float(d["dt"]),
+                op=np.array(d["op"]),
+                Q=np.array(d["Q"]),
+                R=np.array(d["R"]),
+                actuated=tuple(d["actuated"]),
+                model_key=d["model_key"],
+                Phi=np.array(d["Phi"]),
+                Gamma=np.array(d["Gamma"]),
+                P=np.array(d["P"]),
+                poles=np.array(d["poles_re"]) + 1j * np.array(d["poles_im"]),
+                designed_with=d["designed_with"],
+            )
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    ctrl = design_lq(A, B, op, actuated, model_key, dt=dt, Q=Q, R=R)
+    entry = {
+        "key": key,
+        "F": ctrl.F.tolist(),
+        "dt": ctrl.dt,
+        "op": ctrl.op.tolist(),
+        "Q": ctrl.Q.tolist(),
+        "R": ctrl.R.tolist(),
+        "actuated": list(ctrl.actuated),
+        "model_key": ctrl.model_key,
+        "Phi": ctrl.Phi.tolist(),
+        "Gamma": ctrl.Gamma.tolist(),
+        "P": ctrl.P.tolist(),
+        "poles_re": ctrl.poles.real.tolist(),
+        "poles_im": ctrl.poles.imag.tolist(),
+        "designed_with": ctrl.designed_with,
+    }
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text(path, json.dumps(entry))
+    except OSError:
+        pass  # a read-only cache only costs the import next time
+    return ctrl

@@ -144,11 +144,26 @@ def _proxy(model: CompiledModel, x: Any, ca: Any, duration: float, h: float) -> 
     return ca.vertcat(*rows), ca.vertcat(*speeds), ca.vertcat(*torques), ca.vertcat(*pend)
 
 
-def optimize_excitation(model: CompiledModel, *, seed: int = 0, max_iter: int = 25, duration: float = DURATION, columns: str = "all") -> Excitation:
+_CACHE: dict[tuple, Excitation] = {}
+
+
+def optimize_excitation(model: CompiledModel, *, seed: int = 0, max_iter: int = 25, duration: float = DURATION, columns: str = "all", cache: bool = True) -> Excitation:
     """Fourier coefficients minimising the proxy regressor's conditioning (IPOPT).
 
-    ``columns``: ``"all"`` (inertial and friction) or ``"inertial"``.
+    ``columns``: ``"all"`` (inertial and friction) or ``"inertial"``.  The
+    result is deterministic (fixed seed); with ``cache`` it is memoised in
+    this process by (model key, seed, max_iter, duration, columns).
     """
+    key = (model.key, seed, max_iter, duration, columns)
+    if cache and key in _CACHE:
+        return _CACHE[key]
+    ex = _optimize(model, seed=seed, max_iter=max_iter, duration=duration, columns=columns)
+    if cache:
+        _CACHE[key] = ex
+    return ex
+
+
+def _optimize(model: CompiledModel, *, seed: int, max_iter: int, duration: float, columns: str) -> Excitation:
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -281,13 +296,22 @@ def run_excitation(engine_name: str, desc: Any, model: CompiledModel, ex: Excita
             u = tracking_torque(model, q, qd, qa_d, qda_d, qdda_d)
             U[k] = u
             eng.apply(u)
-            eng.step(1)
-            acc = eng.acceleration()
+            if engine_name == "mujoco":
+                # MuJoCo's qacc after an RK4 step belongs to a later stage, not to
+                # the starting state: reset (same state, new force) re-runs
+                # mj_forward, whose qacc is exactly qdd(q_k, qd_k, tau_k).
+                eng.reset(q, qd)
+                acc = np.asarray(eng.data.qacc[eng._dadr], dtype=float).copy()
+                source = "MuJoCo d.qacc from mj_forward at the period's starting state (with the held torque)"
+                eng.step(1)
+            else:
+                eng.step(1)
+                acc = eng.acceleration()
             if acc is None:
                 _, qd1 = eng.state()
                 acc = (qd1 - qd) / h
                 source = "forward difference of qd over the first engine step"
-            else:
+            elif engine_name != "mujoco":
                 source = "engine acceleration of the first engine step (at the step's starting state)"
             QDD[k] = acc
             if substeps > 1:

@@ -193,8 +193,13 @@ def run_reference(
     return RunResult(name, scenario.name, status, reason, _finish(model, traj), wall, evals[0], info, t_div)
 
 
-def run_cvodes(model: CompiledModel, controller: LQController | None, scenario: Scenario, cfg: RunConfig, *, tol: float = 1e-12) -> RunResult:
-    """The symbolic model through CasADi's CVODES (BDF, adaptive), called once per interval."""
+def run_cvodes(model: CompiledModel, controller: LQController | None, scenario: Scenario, cfg: RunConfig, *, tol: float = 1e-13) -> RunResult:
+    """The symbolic model through CasADi's CVODES, called once per control interval.
+
+    CVODES runs its Adams–Moulton method (the problem is not stiff): at
+    rtol 1e-13 it matches DOPRI5 to ~2e-10 rad on the passive fall, where BDF
+    at 1e-12 only reaches ~8e-9 rad, and it is faster.
+    """
     import casadi as ca
 
     n = model.n
@@ -202,7 +207,7 @@ def run_cvodes(model: CompiledModel, controller: LQController | None, scenario: 
     x = ca.MX.sym("x", 2 * n)
     u = ca.MX.sym("u", n)
     a = ca.DM(model.a)
-    integ = ca.integrator("ref_cvodes", "cvodes", {"x": x, "p": u, "ode": xdot(x, u, a)}, 0.0, cfg.dt, {"abstol": tol * 1e-2, "reltol": tol, "max_num_steps": 100000})
+    integ = ca.integrator("ref_cvodes", "cvodes", {"x": x, "p": u, "ode": xdot(x, u, a)}, 0.0, cfg.dt, {"abstol": tol * 1e-2, "reltol": tol, "max_num_steps": 100000, "linear_multistep_method": "adams"})
     command = _command_fn(controller, scenario, n)
 
     def advance(t0: float, xk: np.ndarray, uk: np.ndarray) -> np.ndarray:
@@ -210,7 +215,7 @@ def run_cvodes(model: CompiledModel, controller: LQController | None, scenario: 
 
     x0 = scenario.x0(model.op)
     traj, status, reason, t_div, wall = _closed_loop("cvodes", scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
-    info = {"name": "cvodes", "version": "casadi " + ca.__version__, "integrator": "CVODES (BDF)", "timestep": None, "settings": {"reltol": {"value": tol, "default": 1e-6, "why": "cross-check of the reference"}}}
+    info = {"name": "cvodes", "version": "casadi " + ca.__version__, "integrator": "CVODES (Adams)", "timestep": None, "settings": {"reltol": {"value": tol, "default": 1e-6, "why": "cross-check of the reference"}, "linear_multistep_method": {"value": "adams", "default": "bdf", "why": "the problem is not stiff; Adams is more accurate per step here"}}}
     return RunResult("cvodes", scenario.name, status, reason, _finish(model, traj), wall, len(traj.t) - 1, info, t_div)
 
 

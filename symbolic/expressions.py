@@ -47,7 +47,7 @@ def identifier_problem(name: object) -> str | None:
     """
     if not isinstance(name, str):
         return f"a name must be text, got {type(name).__name__}"
-    if not _IDENT.match(name):
+    if not _IDENT.fullmatch(name):  # fullmatch: "$" alone lets a trailing newline through
         return (
             "a name must start with a letter and hold at most 32 letters, digits or underscores, "
             f"got {name!r}"

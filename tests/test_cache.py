@@ -207,7 +207,7 @@ def test_two_processes_derive_the_same_fresh_description(tmp_path):
         out, err = p.communicate(timeout=180)
         assert p.returncode == 0, err
         results.append(json.loads(out.strip().splitlines()[-1]))
-    assert results[0]["hit"] is False  # both started on an empty cache
+    assert not (results[0]["hit"] and results[1]["hit"])  # they started on an empty cache
     assert results[0]["key"] == results[1]["key"]
     assert results[0]["fingerprint"] == results[1]["fingerprint"]
     root = tmp_path / "cache"

@@ -77,3 +77,21 @@ def test_artifact_round_trip(controller, tmp_path):
     assert np.array_equal(back.F, controller.F)
     assert back.dt == controller.dt and back.model_key == controller.model_key
     assert np.array_equal(back.op, controller.op)
+
+
+def test_cached_design_equals_a_fresh_one_and_survives_corruption(pendulum_model, controller):
+    from harness.controller import design_lq_cached
+    from symbolic.cache import cache_root
+
+    A, B = pendulum_model.linearization()
+    args = (A, B, pendulum_model.op, pendulum_model.actuated, pendulum_model.key)
+    first = design_lq_cached(*args)
+    again = design_lq_cached(*args)
+    assert np.array_equal(first.F, controller.F) and np.array_equal(again.F, controller.F)
+    assert np.array_equal(again.poles, controller.poles)
+    for f in (cache_root() / "controllers").glob("*.json"):
+        f.write_text("{not json")
+    assert np.array_equal(design_lq_cached(*args).F, controller.F)
+    # other weights are another design
+    other = design_lq_cached(*args, Q=tuple(2 * q for q in PAPER_Q))
+    assert not np.allclose(other.F, controller.F)

@@ -1,0 +1,105 @@
+"""Benchmarks of the closed-loop runs and of `xval compare`.
+
+Prints, with the machine and versions:
+
+* the wall time of each simulator for the paper's `lq` run (5 s, 596
+  control periods), median of N runs, beside MuJoCo's, with the ratio;
+  goal for the reference: <= 0.3 s;
+* `xval compare` with defaults, cold (empty cache) and warm, median of N
+  fresh processes; goals <= 10 s cold and <= 4 s warm;
+* the MCAP share: `xval compare` with and without `--no-mcap` (goal <= 20 %).
+
+Run: python benchmarks/bench_compare.py [--runs N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from machine import machine_lines  # noqa: E402
+
+
+def simulators(runs: int) -> dict[str, float]:
+    """Median wall time of each simulator's lq run (s)."""
+    from harness.controller import design_lq
+    from harness.scenarios import load_scenarios
+    from harness.simulate import RunConfig, run_cvodes, run_engine, run_lockstep, run_reference
+    from symbolic.description import load_description
+    from symbolic.model import DEFAULT_ROBOT, load_model
+
+    model = load_model(DEFAULT_ROBOT)
+    desc = load_description(DEFAULT_ROBOT)
+    A, B = model.linearization()
+    ctrl = design_lq(A, B, model.op, model.actuated, model.key)
+    lq = load_scenarios()["lq"]
+    cfg = RunConfig(dt=ctrl.dt, substeps=8)
+    jobs = {
+        "reference (dopri5, rtol 1e-12)": lambda: run_reference(model, ctrl, lq, cfg),
+        "cvodes cross-check (rtol 1e-12)": lambda: run_cvodes(model, ctrl, lq, cfg),
+        "mujoco (euler)": lambda: run_engine("mujoco", desc, model, ctrl, lq, cfg),
+        "mujoco (rk4)": lambda: run_engine("mujoco", desc, model, ctrl, lq, RunConfig(dt=ctrl.dt, substeps=8, integrator="rk4")),
+        "dart": lambda: run_engine("dart", desc, model, ctrl, lq, cfg),
+        "bullet": lambda: run_engine("bullet", desc, model, ctrl, lq, cfg),
+        "lockstep (semi-implicit euler)": lambda: run_lockstep(model, ctrl, lq, cfg, "semi-implicit-euler", name="lockstep-x"),
+        "lockstep (rk4)": lambda: run_lockstep(model, ctrl, lq, cfg, "rk4", name="lockstep-y"),
+    }
+    out = {}
+    for name, job in jobs.items():
+        walls = [job().wall_s for _ in range(runs)]
+        out[name] = statistics.median(walls)
+    return out
+
+
+def compare_process(cache: Path, out: Path, extra: list[str]) -> float:
+    """Wall time of one `xval compare` in a fresh process (s)."""
+    env = dict(os.environ, XVAL_CACHE_DIR=str(cache))
+    t = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "harness.cli", "compare", "--out", str(out), *extra], env=env, capture_output=True, text=True, cwd=ROOT)
+    wall = time.perf_counter() - t
+    if proc.returncode not in (0, 1):
+        raise RuntimeError(proc.stderr[-2000:])
+    return wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5)
+    args = ap.parse_args()
+    for line in machine_lines():
+        print(line)
+    print(f"\nlq run, 5 s simulated, median of {args.runs} (s, and ratio to mujoco euler):")
+    sims = simulators(args.runs)
+    peer = sims["mujoco (euler)"]
+    for name, wall in sims.items():
+        print(f"  {name:<34} {wall:8.4f} s   x{wall / peer:6.2f}")
+    print(f"  reference goal <= 0.3 s: {'met' if sims['reference (dopri5, rtol 1e-12)'] <= 0.3 else 'NOT met'}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        runs = max(3, args.runs // 2)
+        cold, warm, nomcap = [], [], []
+        for k in range(runs):
+            cache = tmp / f"cache-{k}"
+            cold.append(compare_process(cache, tmp / "run", []))
+            warm.append(compare_process(cache, tmp / "run", []))
+            nomcap.append(compare_process(cache, tmp / "run", ["--no-mcap"]))
+        c, w, nm = statistics.median(cold), statistics.median(warm), statistics.median(nomcap)
+        print(f"\nxval compare (defaults), fresh process, median of {runs}:")
+        print(f"  cold (empty cache)  {c:6.2f} s   goal <= 10 s: {'met' if c <= 10 else 'NOT met'}")
+        print(f"  warm                {w:6.2f} s   goal <= 4 s: {'met' if w <= 4 else 'NOT met'}")
+        print(f"  warm, --no-mcap     {nm:6.2f} s   MCAP adds {100 * (w - nm) / nm:5.1f} %   goal <= 20 %: {'met' if w - nm <= 0.2 * nm else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()
