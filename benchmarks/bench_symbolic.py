@@ -2,7 +2,8 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_symbolic.py [--runs 5] [--chains 2,4,6,8] [--skip-6r]
+    python benchmarks/bench_symbolic.py [--runs 5] [--runs-large N] [--chains 2,4,6,8]
+                                        [--skip-6r] [--timeout 1200]
 
 Every cold figure is measured in a fresh subprocess with its own empty
 ``XVAL_CACHE_DIR`` (the median of ``--runs`` processes; interpreter start-up
@@ -285,8 +286,10 @@ def main() -> None:
     ap.add_argument("--chains", default="2,4,6,8")
     ap.add_argument("--skip-6r", action="store_true")
     ap.add_argument("--timeout", type=float, default=1200.0, help="per cold process, s")
+    ap.add_argument("--runs-large", type=int, default=None, help="runs for the PUMA 560 and chains of 6+ joints (default --runs)")
     args = ap.parse_args()
     runs = max(1, args.runs)
+    runs_large = max(1, args.runs_large if args.runs_large is not None else runs)
     print("\n".join(machine()))
     print()
     t = Table()
@@ -318,21 +321,21 @@ def main() -> None:
             notes.append(f"one forward-dynamics call: xval / MuJoCo mj_forward time ratio = {ratio:.2f}")
         # ---- the industrial arm
         if not args.skip_6r:
-            d6 = cold_series("derive", INDUSTRIAL, runs, tmp, "6r", to)
+            d6 = cold_series("derive", INDUSTRIAL, runs_large, tmp, "6r", to)
             add_derivation(t, "PUMA 560 (6R): cold derivation (base + EoM + A,B)", d6, to, f"n_base={d6[0].get('n_base')}")
             notes.append(
                 f"PUMA 560: {d6[0].get('n_base_inertial')} base inertial parameters, rank {d6[0].get('rank')}, "
                 f"general rank {d6[0].get('rank_general')}"
             )
             if not any("timeout" in r for r in d6):
-                c6 = cold_series("compile", INDUSTRIAL, runs, tmp, "6r", to)
+                c6 = cold_series("compile", INDUSTRIAL, runs_large, tmp, "6r", to)
                 t.add("PUMA 560 (6R): cold load_model (+ C gen + compile)", col(c6, "load_model_cold"))
                 t.add("  of which C compilation", col(c6, "c_compilation"))
         # ---- generated chains
         for n in [int(x) for x in args.chains.split(",") if x.strip()]:
             path = tmp / f"chain{n}.toml"
             path.write_text(chain_toml(n))
-            dn = cold_series("derive", path, runs, tmp, f"chain{n}", to)
+            dn = cold_series("derive", path, runs if n < 6 else runs_large, tmp, f"chain{n}", to)
             add_derivation(t, f"chain of {n} joints: cold derivation", dn, to, f"n_base={dn[0].get('n_base')}")
     print(t.text())
     for n in notes:

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from harness.engines import ENGINES, open_engine
+from harness.engines.output_capture import capture_fds
 from symbolic.description import RobotDescription, load_description
 from symbolic.errors import DescriptionError, EngineUnavailable, XvalError
 from symbolic.model import load_model
@@ -196,35 +197,6 @@ def _jsonable(x: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- helpers
-@contextlib.contextmanager
-def _captured_fds() -> Iterator[list[str]]:
-    """Collect what C/C++ code prints on fds 1 and 2 (engine load notices) instead of the terminal."""
-    out: list[str] = []
-    try:
-        libc: Any = ctypes.CDLL(None)
-    except OSError:  # pragma: no cover - no libc handle: do not capture
-        yield out
-        return
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        try:
-            os.dup2(tmp.fileno(), 1)
-            os.dup2(tmp.fileno(), 2)
-            yield out
-        finally:
-            libc.fflush(None)
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            for fd in saved:
-                os.close(fd)
-            tmp.seek(0)
-            out.append(tmp.read().decode("utf-8", "replace"))
-
-
 def _rel_rows(got: np.ndarray, ref: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     """Per state ``max|got - ref| / max|ref|`` (or ``/ scale``) over all but the first axis (0/0 = 0)."""
     k = got.shape[0]
@@ -277,7 +249,7 @@ def _check_engine(
 ) -> EngineCheck:
     t0 = time.perf_counter()
     try:
-        with _captured_fds() as printed:
+        with capture_fds() as printed:
             try:
                 eng = open_engine(name, desc, timestep=_QUERY_TIMESTEP, model_path=model_path)
             except XvalError:
@@ -389,7 +361,7 @@ def _check_engine(
         off_bodies=off_bodies,
         model_path=str(info.get("model_path", model_path or "")),
         info=info,
-        load_output="".join(printed),
+        load_output=printed.text,
         time_s=time.perf_counter() - t0,
     )
 

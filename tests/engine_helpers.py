@@ -36,33 +36,4 @@ def pendulum() -> RobotDescription:
     return load_description(DESCRIPTION)
 
 
-@dataclass
-class Captured:
-    """Text written to file descriptors 1 and 2 while capturing."""
-
-    text: str = ""
-
-
-@contextlib.contextmanager
-def capture_fds() -> Iterator[Captured]:
-    """Redirect OS-level stdout and stderr (C and C++ prints included) to a temp file."""
-    out = Captured()
-    libc = ctypes.CDLL(None)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        try:
-            os.dup2(tmp.fileno(), 1)
-            os.dup2(tmp.fileno(), 2)
-            yield out
-        finally:
-            libc.fflush(None)
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            for fd in saved:
-                os.close(fd)
-            tmp.seek(0)
-            out.text = tmp.read().decode("utf-8", "replace")
+from harness.engines.output_capture import Captured, capture_fds  # noqa: E402,F401  (re-exported for the tests)

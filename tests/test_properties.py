@@ -443,3 +443,13 @@ def test_casadi_backend_equals_c(casadi_pendulum, data):
         np.testing.assert_allclose(A_s, A_f, rtol=1e-13, atol=1e-15)
     Q, QD = np.vstack([q, -q]), np.vstack([qd, 2 * qd])
     np.testing.assert_allclose(slow.energies(Q, QD), fast.energies(Q, QD), rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_recorded_tau_op_holds_the_operating_point(get_case, name):
+    c = get_case(name)
+    m = c.model
+    n = c.desc.n
+    tau_op = m.bias(m.op[:n], m.op[n:])
+    np.testing.assert_allclose(m.meta["tau_op"], tau_op, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(m.forward_dynamics(m.op[:n], m.op[n:], tau_op), 0, atol=1e-9)

@@ -6,6 +6,8 @@ runs in well under a minute on two cores.
 
 from __future__ import annotations
 
+import os
+
 from dataclasses import asdict
 
 import pytest
@@ -68,7 +70,12 @@ def test_failing_cell_recorded_others_finish(pendulum_model, tmp_path):
 @pytest.mark.mujoco
 def test_dask_equals_local_pool(pendulum_model):
     require_engine("mujoco")
-    distributed = pytest.importorskip("dask.distributed")
+    try:
+        import dask.distributed as distributed
+    except ImportError:
+        if os.environ.get("CI") == "true":
+            pytest.fail("dask[distributed] is missing on CI: pip install -e '.[test]'")
+        pytest.skip("dask[distributed] is not installed (pip install 'dask[distributed]')")
     opts = dict(SMALL, substeps=(2, 4))
     local = run_sweep(SweepOptions(jobs=2, **opts))
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster:

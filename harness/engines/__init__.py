@@ -11,6 +11,7 @@ import importlib
 from pathlib import Path
 
 from harness.engines.base import BodyInertial, Engine, Setting
+from harness.engines.output_capture import quiet_known_notices
 from symbolic.description import RobotDescription
 from symbolic.errors import EngineUnavailable
 
@@ -31,7 +32,8 @@ def _adapter_class(name: str) -> type:
         raise ValueError(f"unknown engine {name!r}; expected one of {', '.join(ENGINES)}")
     lib, module, cls, install = _ADAPTERS[name]
     try:
-        importlib.import_module(lib)
+        with quiet_known_notices():
+            importlib.import_module(lib)
     except Exception as exc:  # ImportError, or a broken binary raising OSError etc.
         raise EngineUnavailable(name, f"import {lib} failed: {type(exc).__name__}: {exc}", install) from exc
     return getattr(importlib.import_module(module), cls)

@@ -27,6 +27,7 @@ import numpy as np
 from harness.engines.base import BodyInertial, Setting, as_vector
 from harness.export import model_paths
 from symbolic.description import RobotDescription
+from harness.engines.output_capture import quiet_known_notices
 from symbolic.errors import DescriptionError, UsageError
 
 _JOINT_TYPE = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint"}
@@ -43,7 +44,9 @@ def load_skeleton(path: str, root: str = "fixed") -> Any:
         dart.utils.DartLoaderRootJointType.FIXED if root == "fixed" else dart.utils.DartLoaderRootJointType.FLOATING
     )
     loader.setOptions(opts)
-    skel = loader.parseSkeleton(dart.common.Uri(str(Path(path).resolve())))
+    # DART logs a harmless zero-mass notice for the virtual link3 and the base
+    with quiet_known_notices():
+        skel = loader.parseSkeleton(dart.common.Uri(str(Path(path).resolve())))
     if skel is None:
         raise DescriptionError(path, "(file)", "DART cannot parse it as URDF")
     return skel

@@ -178,8 +178,16 @@ class MujocoEngine:
         return self.data.qpos[self._qadr].copy(), self.data.qvel[self._dadr].copy()
 
     def acceleration(self) -> np.ndarray | None:
-        """``d.qacc`` of the last step (computed at the state the step started from), or None before a step."""
-        return self.data.qacc[self._dadr].copy() if self._stepped else None
+        """``d.qacc`` of the last step, or None before a step.
+
+        With Euler and implicitfast it was computed at the state the step
+        started from.  With RK4 MuJoCo leaves the acceleration of an
+        intermediate stage in ``qacc`` (measured: it does not pair with the
+        start state), so None is returned: compute it from the state instead.
+        """
+        if not self._stepped or self.integrator == "rk4":
+            return None
+        return self.data.qacc[self._dadr].copy()
 
     # ------------------------------------------------------------------ queries (scratch data)
     def _at(self, q: np.ndarray, qd: np.ndarray) -> mujoco.MjData:
