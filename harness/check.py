@@ -50,6 +50,7 @@ from harness.engines.output_capture import capture_fds
 from symbolic.description import RobotDescription, load_description
 from symbolic.errors import DescriptionError, EngineUnavailable, XvalError
 from symbolic.model import load_model
+from harness.jsonable import to_jsonable
 
 #: Terms compared at every state, in table order.
 TERMS: tuple[str, ...] = ("M", "C qd", "G", "T", "U")
@@ -166,34 +167,15 @@ class CheckResult:
     time_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-serializable copy (numpy arrays as lists, inf/nan as strings).
+        """A JSON-serializable copy (numpy arrays as lists, inf/nan as null).
 
         Each engine entry also carries ``summary`` (= its verdict) and ``max_error``.
         """
-        d = _jsonable(asdict(self))
+        d = to_jsonable(asdict(self))
         for name, r in self.engines.items():
             d["engines"][name]["summary"] = r.verdict
-            d["engines"][name]["max_error"] = _jsonable(r.max_error)
+            d["engines"][name]["max_error"] = to_jsonable(r.max_error)
         return d
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, Path):
-        return str(x)
-    return x
 
 
 # ---------------------------------------------------------------------- helpers

@@ -31,6 +31,7 @@ from harness.scenarios import load_scenarios
 from harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, run_engine, run_lockstep, run_reference, scheme_for
 from symbolic.errors import XvalError
 from symbolic.model import DEFAULT_ROBOT, load_model
+from harness.jsonable import to_jsonable
 
 SCHEMA_VERSION = 1
 ALL_SIMULATORS = ("reference", "mujoco", "dart", "bullet")
@@ -327,8 +328,8 @@ def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) ->
             write_run_files(tmp / scen_name, all_runs, desc)
         timings["run_files"] = time.perf_counter() - t
         report["timings_s"] = timings
-        report.update(clean_json(report))
-        report_text = json.dumps(report, indent=1, allow_nan=False, default=_json_default) + "\n"
+        report.update(to_jsonable(report))
+        report_text = json.dumps(report, indent=1, allow_nan=False) + "\n"
         if opts.mcap:
             t = time.perf_counter()
             try:
@@ -347,8 +348,8 @@ def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) ->
                 pass
             timings["mcap"] = time.perf_counter() - t
         timings["total"] = time.perf_counter() - t_start
-        report["timings_s"] = clean_json(timings)
-        write_text(tmp / "report.json", json.dumps(report, indent=1, allow_nan=False, default=_json_default) + "\n")
+        report["timings_s"] = to_jsonable(timings)
+        write_text(tmp / "report.json", json.dumps(report, indent=1, allow_nan=False) + "\n")
         if opts.render:
             t = time.perf_counter()
             try:
@@ -384,31 +385,3 @@ def _publish(tmp: Path, out: Path) -> None:
         raise
     if moved:
         shutil.rmtree(trash, ignore_errors=True)
-
-
-def clean_json(o: Any) -> Any:
-    """Replace NaN and inf by None, recursively (JSON has no NaN)."""
-    if isinstance(o, dict):
-        return {k: clean_json(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [clean_json(v) for v in o]
-    if isinstance(o, (float, np.floating)):
-        v = float(o)
-        return v if math.isfinite(v) else None
-    if isinstance(o, np.ndarray):
-        return clean_json(o.tolist())
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.bool_):
-        return bool(o)
-    raise TypeError(f"not JSON-able: {type(o).__name__}")

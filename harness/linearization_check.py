@@ -47,6 +47,7 @@ from harness.engines import ENGINES, open_engine
 from symbolic.description import load_description
 from symbolic.errors import EngineUnavailable, UsageError
 from symbolic.model import CompiledModel, load_model
+from harness.jsonable import to_jsonable
 
 #: Default step: the paper's control period 8.4 ms divided into 8 engine steps.
 DEFAULT_TIMESTEP = 0.0084 / 8
@@ -303,22 +304,7 @@ def run_linearization_check(
         "engines": out_engines,
         "time_s": time.perf_counter() - t0,
     }
-    return _jsonable(result)
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
+    return to_jsonable(result)
 
 
 def format_summary(result: dict[str, Any]) -> str:

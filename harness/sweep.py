@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from harness.atomic import write_bytes, write_text
+from harness.jsonable import to_jsonable
 
 #: Integrators per engine; DART and Bullet have only semi-implicit Euler
 #: (labelled ``euler`` here, passed to the adapter as its default).
@@ -547,22 +548,6 @@ def run_sweep(opts: SweepOptions) -> dict[str, Any]:
 CSV_COLUMNS = ("key", "engine", "integrator", "scenario", "substeps", "h_s", "status", "traj_error_rad", "energy_drift_J", "energy_residual_J", "lockstep_gap_rad", "wall_per_sim_s", "wall_s", "engine_steps", "diverged_at_s", "error")
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, Path):
-        return str(x)
-    return x
-
-
 def _fmt(v: Any, spec: str = ".2e") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -670,7 +655,7 @@ def write_outputs(report: dict, out: Path) -> list[Path]:
     """sweep.json, sweep.csv, the PNGs, sweep.md and sweep.html, each written atomically."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    clean = _jsonable({k: v for k, v in report.items() if k != "files"})
+    clean = to_jsonable({k: v for k, v in report.items() if k != "files"})
     paths.append(write_text(out / "sweep.json", json.dumps(clean, indent=1, sort_keys=False) + "\n"))
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
