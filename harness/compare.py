@@ -102,6 +102,7 @@ def _scenario_metrics(run: RunResult, ref: RunResult | None, twin: RunResult | N
     if twin is not None:
         m["lockstep_gap_rad"] = max_gap(run, twin)
         m["lockstep_scheme"] = twin.info.get("integrator")
+        m["lockstep_twin"] = twin.simulator
     n = traj.n
     m["final_error_from_op_rad"] = float(np.abs(traj.x[-1, :n] - op[:n]).max()) if np.isfinite(traj.x[-1]).all() else None
     m["duration_s"] = float(traj.t[-1])
@@ -200,7 +201,11 @@ def run_compare(opts: CompareOptions) -> dict[str, Any]:
                     scheme = scheme_for(r.info)
                 except KeyError:
                     continue
-                twins[s.name][e] = run_lockstep(model, controller, s, cfg, scheme, name=f"lockstep-{e}")
+                # engines that share a scheme and a step share one twin (the
+                # default run: MuJoCo Euler, DART and Bullet are all
+                # semi-implicit Euler at dt / substeps)
+                twin = next((t for t in twins[s.name].values() if t.info.get("integrator") == scheme), None)
+                twins[s.name][e] = twin or run_lockstep(model, controller, s, cfg, scheme, name=f"lockstep-{scheme}")
     timings["simulation"] = time.perf_counter() - t
 
     static: dict[str, Any] = {}
@@ -324,7 +329,7 @@ def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) ->
         t = time.perf_counter()
         controller.save(tmp / "ctrl.json")
         for scen_name, sims in runs.items():
-            all_runs = list(sims.values()) + list(twins[scen_name].values())
+            all_runs = list(sims.values()) + _unique(twins[scen_name].values())
             write_run_files(tmp / scen_name, all_runs, desc)
         timings["run_files"] = time.perf_counter() - t
         report["timings_s"] = timings
@@ -342,7 +347,7 @@ def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) ->
                     "versions": json.dumps(report["versions"]),
                 }
                 for scen_name, sims in runs.items():
-                    all_runs = list(sims.values()) + list(twins[scen_name].values())
+                    all_runs = list(sims.values()) + _unique(twins[scen_name].values())
                     write_scenario_mcap(tmp / f"{scen_name}.mcap", scen_name, all_runs, desc, metadata=meta, attachments={"report.json": report_text.encode()}, engine_steps=opts.engine_steps)
             except ImportError:
                 pass
@@ -368,6 +373,15 @@ def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) ->
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _unique(runs) -> list[RunResult]:
+    """Each twin once, in first-use order (engines may share one)."""
+    out: list[RunResult] = []
+    for r in runs:
+        if all(r is not o for o in out):
+            out.append(r)
+    return out
 
 
 def _publish(tmp: Path, out: Path) -> None:

@@ -21,6 +21,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -166,9 +167,13 @@ class RobotDescription:
         """Number of joints."""
         return len(self.joints)
 
-    def substitution(self) -> dict[sp.Symbol, sp.Float]:
-        """Map from every symbol to its numeric value."""
+    @functools.cached_property
+    def _substitution(self) -> dict[sp.Symbol, sp.Float]:
         return {self.symbols[k]: sp.Float(v) for k, v in self.values.items()}
+
+    def substitution(self) -> dict[sp.Symbol, sp.Float]:
+        """Map from every symbol to its numeric value (a copy; built once)."""
+        return dict(self._substitution)
 
     def value(self, expr: sp.Expr) -> float:
         """Numeric value of an expression over the description's symbols."""

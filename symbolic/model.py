@@ -68,8 +68,32 @@ class CompiledModel:
     _specs: dict[str, dict[str, Any]] = field(repr=False, default_factory=dict)
     _lib: Any = field(repr=False, default=None)
     _casadi: dict[str, Any] = field(repr=False, default_factory=dict)
+    _fast: dict[str, Any] = field(repr=False, default_factory=dict)
 
     # ------------------------------------------------------------ low level
+    def _call1(self, name: str, *inputs: np.ndarray) -> np.ndarray:
+        """One point through preallocated buffers: the hot path (a few microseconds).
+
+        Inputs are copied into buffers whose addresses are computed once; the
+        result is a fresh array (rows, cols).  Not re-entrant across threads.
+        """
+        fast = self._fast.get(name)
+        if fast is None:
+            if self.backend != "c":
+                return self._call(name, 1, *inputs)[0]
+            spec = self._specs[name]
+            rows, cols = spec["output"]
+            bufs = [np.zeros(size) for _, size, _ in spec["inputs"]]
+            out = np.zeros((cols, rows))
+            fast = (getattr(self._lib, "xval_" + name), bufs, [b.ctypes.data for b in bufs], out, out.ctypes.data)
+            self._fast[name] = fast
+        fn, bufs, addrs, out, out_addr = fast
+        for b, x in zip(bufs, inputs):
+            b[:] = x
+        if fn(1, *addrs, out_addr) != 0:
+            raise FloatingPointError(f"evaluation of {name} failed")
+        return out.T.copy()
+
     def _call(self, name: str, count: int, *inputs: np.ndarray) -> np.ndarray:
         spec = self._specs[name]
         rows, cols = spec["output"]
@@ -106,44 +130,44 @@ class CompiledModel:
     # ------------------------------------------------------------ single points
     def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """Joint accelerations ``M^-1 (tau - F)``, shape (n,)."""
-        return self._call("fd", 1, q, qd, tau, self._params(a))[0, :, 0]
+        return self._call1("fd", q, qd, tau, self._params(a))[:, 0]
 
     def state_derivative(self, x: np.ndarray, tau: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``d/dt [q, qd]`` (eq. 4), shape (2n,)."""
-        return self._call("xdot", 1, x, tau, self._params(a))[0, :, 0]
+        return self._call1("xdot", x, tau, self._params(a))[:, 0]
 
     def mass_matrix(self, q: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``M(q)``, shape (n, n)."""
-        return self._call("M", 1, q, self._params(a))[0]
+        return self._call1("M", q, self._params(a))
 
     def bias(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``F = C qd + V qd + G``, shape (n,)."""
-        return self._call("F", 1, q, qd, self._params(a))[0, :, 0]
+        return self._call1("F", q, qd, self._params(a))[:, 0]
 
     def gravity(self, q: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``G(q)``, shape (n,)."""
-        return self._call("G", 1, q, self._params(a))[0, :, 0]
+        return self._call1("G", q, self._params(a))[:, 0]
 
     def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``C(q, qd)`` from the Christoffel symbols of M, shape (n, n)."""
-        return self._call("C", 1, q, qd, self._params(a))[0]
+        return self._call1("C", q, qd, self._params(a))
 
     def energy(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> tuple[float, float]:
         """Kinetic and potential energy ``(T, U)``, J."""
-        e = self._call("energy", 1, q, qd, self._params(a))[0, :, 0]
+        e = self._call1("energy", q, qd, self._params(a))[:, 0]
         return float(e[0]), float(e[1]) + self.potential_offset
 
     def hamiltonian(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> float:
         """``H = T + U``, J."""
-        return float(self._call("energy", 1, q, qd, self._params(a))[0, 2, 0]) + self.potential_offset
+        return float(self._call1("energy", q, qd, self._params(a))[2, 0]) + self.potential_offset
 
     def phi_d(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Dynamic regressor, ``phi_d @ a = M qdd + F``; shape (n, n_base)."""
-        return self._call("phi_d", 1, q, qd, qdd)[0]
+        return self._call1("phi_d", q, qd, qdd)
 
     def phi_e(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Energy regressor, ``phi_e @ a = H - potential_offset``; shape (n_base,)."""
-        return self._call("phi_e", 1, q, qd)[0, :, 0]
+        return self._call1("phi_e", q, qd)[:, 0]
 
     # ------------------------------------------------------------ batches
     def energies(self, Q: np.ndarray, QD: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
@@ -189,7 +213,7 @@ class CompiledModel:
 
     def with_parameters(self, a: np.ndarray) -> "CompiledModel":
         """The same compiled code with other base-parameter values."""
-        out = CompiledModel(**{k: getattr(self, k) for k in self.__dataclass_fields__})
+        out = CompiledModel(**{k: getattr(self, k) for k in self.__dataclass_fields__ if k != "_fast"})
         out.a = np.asarray(a, dtype=np.float64).copy()
         return out
 

@@ -191,7 +191,7 @@ def test_disk_full_without_a_previous_run(warm, tmp_path, capsys, monkeypatch):
     FAULTS_SURVIVED.append("disk full (no previous run)")
 
 
-@pytest.mark.parametrize("delay", [1.5])
+@pytest.mark.parametrize("delay", [2.0, 3.0, 4.5])  # s after start: imports, reference, CVODES or an engine
 def test_sigint_mid_run(previous_run, tmp_path, delay):
     import shutil
 
@@ -202,7 +202,7 @@ def test_sigint_mid_run(previous_run, tmp_path, delay):
     cmd = [sys.executable, "-m", "harness.cli", "compare", "--out", str(out), "--engines", "reference,mujoco,bullet", "--duration", "20", "--static-states", "0"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(delay + 2.0)  # ~2 s of imports, then ``delay`` s into the run
+        time.sleep(delay)
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
         o, e = proc.communicate(timeout=60)

@@ -128,6 +128,7 @@ class BulletEngine:
         raw_settings: frozenset[str] | set[str] | tuple[str, ...] = (),
     ) -> None:
         self.desc = desc
+        self._gravity = np.asarray(desc.gravity_values(), dtype=float)  # evaluated once: sympy is slow per call
         self.timestep = float(timestep)
         self.integrator = integrator or INTEGRATORS[0]
         if self.integrator not in INTEGRATORS:
@@ -281,7 +282,7 @@ class BulletEngine:
         """``(T, U)`` from link states: ``T = sum m v.v/2 + w.(R I R^T w)/2``, ``U = -sum m g.p``, J."""
         c = self._scratch
         self._set(c, q, qd)
-        grav = np.array(self.desc.gravity_values(), dtype=float)
+        grav = self._gravity
         T = 0.0
         U = 0.0
         base_pos, base_orn = p.getBasePositionAndOrientation(c.body, physicsClientId=c.cid)
