@@ -164,7 +164,8 @@ def derive(robot: Path | None, as_json: bool, rebuild: bool) -> None:
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--tol", default=1e-12, show_default=True, type=click.FloatRange(min=0.0), help="Relative tolerance.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
-def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt: str | None, states: int, seed: int, tol: float, as_json: bool) -> None:
+@click.option("--linearization/--no-linearization", default=True, show_default=True, help="Also compare the discrete (A, B) at the operating point with MuJoCo's mjd_transitionFD and finite differences of one DART and Bullet step.")
+def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt: str | None, states: int, seed: int, tol: float, as_json: bool, linearization: bool) -> None:
     """Static cross-check: M(q) and h(q, qd) of every engine against the symbolic model.
 
     \b
@@ -176,7 +177,20 @@ def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt:
 
     engines = _split(engines_opt, ("mujoco", "dart", "bullet"), "engines") if engines_opt else None
     res = run_check(robot or _default_robot(), engines=engines, n_states=states, seed=seed, tol=tol, urdf=urdf, mjcf=mjcf)
-    click.echo(json.dumps(res.to_dict(), indent=1) if as_json else format_table(res))
+    lin = None
+    if linearization and urdf is None and mjcf is None:
+        from harness.linearization_check import format_summary, run_linearization_check
+
+        lin = run_linearization_check(robot or _default_robot(), engines=[e for e in (engines or ("mujoco", "dart", "bullet")) if res.engines.get(e) is not None and res.engines[e].available])
+    if as_json:
+        out = res.to_dict()
+        if lin is not None:
+            out["linearization"] = lin
+        click.echo(json.dumps(out, indent=1))
+    else:
+        click.echo(format_table(res))
+        if lin is not None:
+            click.echo("\n" + format_summary(lin))
     sys.exit(0 if res.ok else 1)
 
 
