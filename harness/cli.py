@@ -19,6 +19,8 @@ import click
 from symbolic.errors import UsageError, XvalError
 
 SIMULATORS = ("reference", "mujoco", "dart", "bullet")
+#: Longest simulated time a run may ask for (s): the run keeps every control instant in memory.
+MAX_DURATION_S = 3600.0
 INTEGRATORS = ("euler", "implicitfast", "rk4")
 
 
@@ -224,9 +226,9 @@ def compare(robot, engines_opt, scenario_opt, duration, substeps, integrator, ou
     scen_names = _split(scenario_opt, tuple(load_scenarios()), "scenarios")
     if substeps < 1:
         raise UsageError(f"--substeps must be a positive integer, got {substeps}")
-    if duration is not None and not duration > 0:
-        raise UsageError(f"--duration must be positive, got {duration}")
-    if timeout is not None and not timeout > 0:
+    if duration is not None and not (0 < duration <= MAX_DURATION_S):
+        raise UsageError(f"--duration must be a positive number of seconds up to {MAX_DURATION_S:g}, got {duration}")
+    if timeout is not None and not (0 < timeout < float("inf")):
         raise UsageError(f"--timeout must be positive, got {timeout}")
     base = None
     if baseline is not None:
@@ -356,8 +358,8 @@ def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, durat
         raise UsageError(f"--substeps expects comma-separated positive integers, got {substeps_opt!r}") from None
     if not subs or any(s < 1 for s in subs) or len(set(subs)) != len(subs):
         raise UsageError(f"--substeps expects distinct positive integers, got {substeps_opt!r}")
-    if duration is not None and not duration > 0:
-        raise UsageError(f"--duration must be positive, got {duration}")
+    if duration is not None and not (0 < duration <= MAX_DURATION_S):
+        raise UsageError(f"--duration must be a positive number of seconds up to {MAX_DURATION_S:g}, got {duration}")
     if jobs is not None and jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {jobs}")
     if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):

@@ -8,11 +8,14 @@ truncated file.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
 import platform
 import shutil
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -159,7 +162,46 @@ def all_lq_duration(scen) -> float:
     return next((s.duration for s in scen if s.name == "lq"), 0.0)
 
 
+_INTERRUPTED = [False]
+
+
+def _on_sigint(signum: int, frame: Any) -> None:
+    _INTERRUPTED[0] = True
+    raise KeyboardInterrupt
+
+
+def _raise_if_interrupted() -> None:
+    if _INTERRUPTED[0]:
+        raise KeyboardInterrupt
+
+
 def run_compare(opts: CompareOptions) -> dict[str, Any]:
+    """Run everything, write the run folder, and return the report dict.
+
+    Ctrl-C always stops the run, even when a library swallows the
+    KeyboardInterrupt (SciPy's DOPRI5 and CasADi's CVODES call back into
+    Python and turn it into a failed solver step, which a run would record as
+    "failed" and carry on): the handler remembers the signal, and it is
+    raised again before the next run starts and before anything is written.
+    """
+    prev = None
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        prev = signal.signal(signal.SIGINT, _on_sigint)
+    _INTERRUPTED[0] = False
+    user_progress = opts.progress
+
+    def progress(msg: str) -> None:
+        _raise_if_interrupted()
+        user_progress(msg)
+
+    try:
+        return _run_compare(dataclasses.replace(opts, progress=progress))
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGINT, prev)
+
+
+def _run_compare(opts: CompareOptions) -> dict[str, Any]:
     """Run everything, write the run folder, and return the report dict."""
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -222,6 +264,7 @@ def run_compare(opts: CompareOptions) -> dict[str, Any]:
 
     report = _build_report(opts, model, desc, controller, scen, runs, twins, ref_extra, static)
     t = time.perf_counter()
+    _raise_if_interrupted()
     _write_run(opts, report, runs, twins, desc, controller, timings, t_start)
     return report
 

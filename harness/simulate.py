@@ -163,7 +163,23 @@ def run_reference(
     n = model.n
     held = np.zeros(n)
     f = model.state_derivative
-    solver = ode(lambda t, y: f(y, held)).set_integrator("dopri5", rtol=rtol, atol=atol, nsteps=1_000_000)
+    # SciPy's DOPRI5 swallows an exception raised in the right-hand side and
+    # keeps calling it until nsteps is spent; a Ctrl-C would hang the run for
+    # minutes.  The exception is kept, the solver is stopped through solout,
+    # and the exception re-raised after integrate().
+    pending: list[BaseException] = []
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        if pending:
+            return np.zeros(2 * n)
+        try:
+            return f(y, held)
+        except BaseException as exc:  # KeyboardInterrupt included
+            pending.append(exc)
+            return np.zeros(2 * n)
+
+    solver = ode(rhs).set_integrator("dopri5", rtol=rtol, atol=atol, nsteps=1_000_000)
+    solver.set_solout(lambda t, y: -1 if pending else 0)
     command = _command_fn(controller, scenario, n)
     evals = [0]
 
@@ -171,6 +187,8 @@ def run_reference(
         held[:] = u
         solver.set_initial_value(x, t0)
         y = solver.integrate(t0 + cfg.dt)
+        if pending:
+            raise pending.pop()
         if not solver.successful():
             raise FloatingPointError(f"DOPRI5 failed with code {solver.get_return_code()}")
         evals[0] += 1

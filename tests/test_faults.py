@@ -191,32 +191,107 @@ def test_disk_full_without_a_previous_run(warm, tmp_path, capsys, monkeypatch):
     FAULTS_SURVIVED.append("disk full (no previous run)")
 
 
-@pytest.mark.parametrize("delay", [2.0, 3.0, 4.5])  # s after start: imports, reference, CVODES or an engine
-def test_sigint_mid_run(previous_run, tmp_path, delay):
+#: Runs ``xval compare`` after arranging for the process to SIGINT itself at a
+#: chosen point (a real signal, delivered by the kernel): deterministic phases.
+DRIVER = r"""
+import os, signal, sys
+phase, n = sys.argv[1], int(sys.argv[2])
+calls = [0]
+
+def hit():
+    calls[0] += 1
+    if calls[0] == n:
+        os.kill(os.getpid(), signal.SIGINT)
+
+def wrap(owner, name):
+    real = getattr(owner, name)
+    def wrapper(*a, **k):
+        hit()
+        return real(*a, **k)
+    setattr(owner, name, wrapper)
+
+if phase == "engine":
+    from harness.engines.mujoco import MujocoEngine
+    wrap(MujocoEngine, "step")
+elif phase == "reference":
+    from symbolic.model import CompiledModel
+    wrap(CompiledModel, "state_derivative")
+elif phase == "writing":
+    import harness.compare
+    wrap(harness.compare, "write_text")
+elif phase == "mcap":
+    import harness.mcap_log
+    wrap(harness.mcap_log, "write_scenario_mcap")
+from harness.cli import main
+main(sys.argv[3:])
+"""
+
+
+def _interrupted_run(out: Path, argv_phase: list[str], timeout: float = 40.0):
+    cmd = [sys.executable, "-c", DRIVER, *argv_phase, "compare", "--out", str(out), "--engines", "reference,mujoco", "--scenario", "passive", "--duration", "2", "--static-states", "0"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        o, e = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        o, e = proc.communicate()
+        pytest.fail(f"the interrupted run did not stop within {timeout:g} s (SIGINT swallowed)")
+    return proc.returncode, e
+
+
+@pytest.mark.parametrize("phase,n", [
+    ("engine", 200),
+    ("writing", 1),
+    ("mcap", 1),
+    ("reference", 3000),
+])
+def test_sigint_at_a_chosen_point(previous_run, tmp_path, phase, n):
     import shutil
 
     out = tmp_path / "run"
     shutil.copytree(previous_run, out)
     before = _snapshot(out)
-    env = dict(os.environ)
-    cmd = [sys.executable, "-m", "harness.cli", "compare", "--out", str(out), "--engines", "reference,mujoco,bullet", "--duration", "20", "--static-states", "0"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    code, e = _interrupted_run(out, [phase, str(n)], timeout=10.0 if phase == "reference" else 40.0)  # a whole run takes ~2 s
+    assert code == 130, (code, e)
+    assert "Traceback" not in e and "interrupted" in e, e
+    assert _snapshot(out) == before  # complete previous files, nothing partial
+    _assert_clean(out)
+    FAULTS_SURVIVED.append(f"SIGINT ({phase})")
+
+
+def test_sigint_without_a_previous_run(warm, tmp_path):
+    out = tmp_path / "fresh"
+    code, e = _interrupted_run(out, ["writing", "1"])
+    assert code == 130, e
+    assert not out.exists()  # no files rather than partial ones
+    _assert_clean(out)
+    FAULTS_SURVIVED.append("SIGINT (no previous run)")
+
+
+def test_sigint_from_outside_after_2s(previous_run, tmp_path):
+    """A plain Ctrl-C from another process, ~2 s in (whatever phase that is)."""
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(previous_run, out)
+    before = _snapshot(out)
+    cmd = [sys.executable, "-m", "harness.cli", "compare", "--out", str(out), "--engines", "mujoco,bullet", "--duration", "20", "--static-states", "0"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(delay)
+        time.sleep(2.0)
         assert proc.poll() is None, proc.communicate()
         proc.send_signal(signal.SIGINT)
-        o, e = proc.communicate(timeout=60)
+        o, e = proc.communicate(timeout=40)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, (proc.returncode, e)
-    assert "Traceback" not in e, e
-    assert "interrupted" in e
-    assert _snapshot(out) == before  # the previous run is untouched: complete files, never partial
+    assert "Traceback" not in e
+    assert _snapshot(out) == before
     _assert_clean(out)
-    FAULTS_SURVIVED.append("SIGINT")
+    FAULTS_SURVIVED.append("SIGINT (external, 2 s)")
 
 
 def test_zz_faults_survived():
     print(f"faults survived: {len(FAULTS_SURVIVED)}: {FAULTS_SURVIVED}")
-    assert len(FAULTS_SURVIVED) >= 8
+    assert len(FAULTS_SURVIVED) >= 11

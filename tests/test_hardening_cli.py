@@ -42,7 +42,7 @@ CASES = [
     ("timeout-zero", ["--timeout", "0"], "--timeout"),
     ("timeout-negative", ["--timeout", "-5"], "--timeout"),
     ("static-states-negative", ["--static-states", "-1"], "--static-states"),
-    pytest.param("duration-inf", ["--duration", "inf"], "--duration", marks=pytest.mark.xfail(strict=True, reason="BUG (cli.py): --duration inf passes `> 0` and ends in OverflowError in simulate._closed_loop; check math.isfinite")),
+    ("duration-inf", ["--duration", "inf"], "--duration"),
 ]
 
 
