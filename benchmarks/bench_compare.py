@@ -46,7 +46,7 @@ def simulators(runs: int) -> dict[str, float]:
     cfg = RunConfig(dt=ctrl.dt, substeps=8)
     jobs = {
         "reference (dopri5, rtol 1e-12)": lambda: run_reference(model, ctrl, lq, cfg),
-        "cvodes cross-check (rtol 1e-12)": lambda: run_cvodes(model, ctrl, lq, cfg),
+        "cvodes cross-check (adams, rtol 1e-13)": lambda: run_cvodes(model, ctrl, lq, cfg),
         "mujoco (euler)": lambda: run_engine("mujoco", desc, model, ctrl, lq, cfg),
         "mujoco (rk4)": lambda: run_engine("mujoco", desc, model, ctrl, lq, RunConfig(dt=ctrl.dt, substeps=8, integrator="rk4")),
         "dart": lambda: run_engine("dart", desc, model, ctrl, lq, cfg),

@@ -28,8 +28,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from harness.check import _captured_fds, run_check  # noqa: E402
+from harness.check import run_check  # noqa: E402
+from harness.engines.output_capture import capture_fds  # noqa: E402
+from machine import machine_lines  # noqa: E402
 from harness.engines import ENGINES, open_engine  # noqa: E402
 from symbolic.description import load_description  # noqa: E402
 from symbolic.errors import EngineUnavailable  # noqa: E402
@@ -38,41 +41,11 @@ from symbolic.model import DEFAULT_ROBOT  # noqa: E402
 TIMESTEP = 0.0084 / 8  # s: the paper's 8.4 ms control period in 8 engine steps
 
 
-def cpu_name() -> str:
-    """CPU model from /proc/cpuinfo, else platform.processor()."""
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
-
-
-def machine() -> list[str]:
-    """Lines describing the machine and the library versions."""
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        usable = os.cpu_count() or 0
-    lines = [
-        f"platform: {platform.platform()}",
-        f"cpu: {cpu_name()}; {os.cpu_count()} logical cores, {usable} usable by this process",
-        f"python: {platform.python_version()} ({platform.python_implementation()})",
-    ]
-    versions = []
-    for pkg in ("numpy", "casadi", "mujoco", "dartpy", "pybullet"):
-        try:
-            versions.append(f"{pkg} {importlib.metadata.version(pkg)}")
-        except importlib.metadata.PackageNotFoundError:
-            versions.append(f"{pkg} (not installed)")
-    lines.append("versions: " + ", ".join(versions))
-    return lines
-
-
 def step_cost(name: str, steps: int, runs: int) -> float | None:
     """Median us per ``apply`` + ``step(1)`` over ``runs`` runs of ``steps`` steps, or None if unavailable."""
     desc = load_description(DEFAULT_ROBOT)
     try:
-        with _captured_fds():
+        with capture_fds():
             eng = open_engine(name, desc, timestep=TIMESTEP)
     except EngineUnavailable as exc:
         print(f"  {name}: unavailable ({exc.install})")
@@ -105,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check-states", type=int, default=1000)
     args = ap.parse_args(argv)
 
-    for line in machine():
+    for line in machine_lines():
         print(line)
     print(f"\nstep cost through the adapter (apply + step(1), Python loop included), h = {TIMESTEP * 1e3:.3f} ms, "
           f"median of {args.runs} x {args.steps} steps:")
