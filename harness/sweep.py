@@ -138,7 +138,7 @@ _CTX: dict[str, Any] = {}
 def _context(robot: str) -> tuple[Any, Any, Any]:
     """(model, description, controller) of ``robot``, loaded once per process."""
     if robot not in _CTX:
-        from harness.controller import design_lq
+        from harness.controller import design_lq_cached
         from symbolic.description import load_description
         from symbolic.model import DEFAULT_ROBOT, load_model
 
@@ -146,7 +146,7 @@ def _context(robot: str) -> tuple[Any, Any, Any]:
         model = load_model(path)
         desc = load_description(path)
         A, B = model.linearization()
-        ctrl = design_lq(A, B, model.op, model.actuated, model.key)
+        ctrl = design_lq_cached(A, B, model.op, model.actuated, model.key)
         _CTX[robot] = (model, desc, ctrl)
     return _CTX[robot]
 
@@ -425,6 +425,12 @@ def _map_local(fn, jobs: list[dict], n_jobs: int) -> list[dict]:
     import multiprocessing as mp
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    if ctx is not None:
+        # import the engines (and the controller design) once before forking,
+        # so that every worker inherits them instead of paying ~1 s each
+        from harness.engines import available_engines
+
+        available_engines()
     results: list[dict | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx) as pool:
         # longest first (cost ~ substeps): keeps the tail of the pool busy on both workers
