@@ -90,6 +90,9 @@ class LQController:
             "model_key": self.model_key,
             "closed_loop_poles": [[float(p.real), float(p.imag)] for p in self.poles],
             "max_pole_modulus": float(np.abs(self.poles).max()) if self.poles.size else None,
+            "Phi": self.Phi.tolist(),
+            "Gamma": self.Gamma.tolist(),
+            "P": self.P.tolist(),
         }
 
     def save(self, path: str | Path) -> Path:
@@ -97,9 +100,8 @@ class LQController:
         return write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path) -> "LQController":
-        """Read a controller artifact written by :meth:`save`."""
-        d = json.loads(Path(path).read_text())
+    def from_dict(cls, d: dict[str, Any]) -> "LQController":
+        """Inverse of :meth:`to_dict`."""
         return cls(
             F=np.array(d["F"]),
             dt=float(d["dt"]),
@@ -108,8 +110,17 @@ class LQController:
             R=np.diag(d["R"]),
             actuated=tuple(d["actuated"]),
             model_key=d["model_key"],
+            Phi=np.array(d.get("Phi", [])),
+            Gamma=np.array(d.get("Gamma", [])),
+            P=np.array(d.get("P", [])),
             poles=np.array([complex(a, b) for a, b in d.get("closed_loop_poles", [])]),
+            designed_with=d.get("designed_with", ""),
         )
+
+    @classmethod
+    def load(cls, path: str | Path) -> "LQController":
+        """Read a controller artifact written by :meth:`save`."""
+        return cls.from_dict(json.loads(Path(path).read_text()))
 
 
 def design_lq(
@@ -199,39 +210,11 @@ def design_lq_cached(
     try:
         d = json.loads(path.read_text())
         if d.get("key") == key:
-            return LQController(
-                F=np.array(d["F"]),
-                dt=float(d["dt"]),
-                op=np.array(d["op"]),
-                Q=np.array(d["Q"]),
-                R=np.array(d["R"]),
-                actuated=tuple(d["actuated"]),
-                model_key=d["model_key"],
-                Phi=np.array(d["Phi"]),
-                Gamma=np.array(d["Gamma"]),
-                P=np.array(d["P"]),
-                poles=np.array(d["poles_re"]) + 1j * np.array(d["poles_im"]),
-                designed_with=d["designed_with"],
-            )
+            return LQController.from_dict(d)
     except (OSError, ValueError, KeyError, TypeError):
         pass
     ctrl = design_lq(A, B, op, actuated, model_key, dt=dt, Q=Q, R=R)
-    entry = {
-        "key": key,
-        "F": ctrl.F.tolist(),
-        "dt": ctrl.dt,
-        "op": ctrl.op.tolist(),
-        "Q": ctrl.Q.tolist(),
-        "R": ctrl.R.tolist(),
-        "actuated": list(ctrl.actuated),
-        "model_key": ctrl.model_key,
-        "Phi": ctrl.Phi.tolist(),
-        "Gamma": ctrl.Gamma.tolist(),
-        "P": ctrl.P.tolist(),
-        "poles_re": ctrl.poles.real.tolist(),
-        "poles_im": ctrl.poles.imag.tolist(),
-        "designed_with": ctrl.designed_with,
-    }
+    entry = {"key": key, **ctrl.to_dict()}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text(path, json.dumps(entry))
