@@ -6,11 +6,11 @@ Settings (all in code, each listed in ``info()["settings"]``):
   (never the global default client, so adapters do not share a world).
 * ``loadURDF.useFixedBase = True`` (default False: the arm would fall).
 * ``loadURDF.flags = URDF_USE_INERTIA_FROM_FILE`` (default: inertia recomputed
-  from collision shapes, which makes M wrong by tens of percent).
+  from collision shapes: with no collision shapes it falls back to a tiny inertia, M off by ~11 % at the test state).
 * ``gravity`` from the description (default (0, 0, 0)) and ``timestep`` from
   the caller (default 1/240 s).
 * ``linearDamping = angularDamping = 0`` on every link including the base
-  (default 0.04: loses ~15 % of the energy in 2 s); ``jointDamping = 0``.
+  (default 0.04: lost 5.7 % of the energy in 2 s from the test state, tests/test_engine_settings.py); ``jointDamping = 0``.
 * ``maxJointVelocity = 1e4`` rad/s (default 100 rad/s, a silent clamp).
 * Default velocity motors disabled (``VELOCITY_CONTROL`` with force 0);
   otherwise every joint is held near zero velocity.
@@ -178,14 +178,14 @@ class BulletEngine:
             s["loadURDF.flags"] = {
                 "value": "URDF_USE_INERTIA_FROM_FILE",
                 "default": 0,
-                "why": "without it Bullet recomputes inertia from collision shapes: M off by tens of percent",
+                "why": "without it Bullet recomputes inertia from collision shapes (none here): M off by ~11 % at the test state",
             }
         if np.any(g != 0.0):
             s["gravity"] = {"value": g.tolist(), "default": [0.0, 0.0, 0.0], "why": "from the description (Bullet default is none)"}
         if self.timestep != _DEFAULT_TIMESTEP:
             s["timestep"] = {"value": self.timestep, "default": _DEFAULT_TIMESTEP, "why": "the scenario's engine step"}
         if "damping" not in raw:
-            why = "the 0.04 default drains ~15 % of the energy in 2 s; the description has none"
+            why = "the 0.04 default lost 5.7 % of the energy in 2 s from the test state; the description has none"
             s["linearDamping"] = {"value": 0.0, "default": _DEFAULT_DAMPING, "why": why + " (every link and the base)"}
             s["angularDamping"] = {"value": 0.0, "default": _DEFAULT_DAMPING, "why": why + " (every link and the base)"}
         if "max_joint_velocity" not in raw:
