@@ -59,7 +59,7 @@ CHILD = textwrap.dedent(
         t3 = time.perf_counter()
         out["eom"] = t3 - t2
         print("PARTIAL " + json.dumps(out), flush=True)
-        A, B, tau_op = linearize_at(desc, model.jv, model.M, model.F)
+        M_op, dF_op, tau_op = linearize_at(desc, model.jv, model.M, model.F)
         t4 = time.perf_counter()
         out.update(total=t4 - t0, linearization=t4 - t3)
     elif task == "compile":

@@ -30,7 +30,7 @@ import sympy as sp
 
 from symbolic.description import RobotDescription
 from symbolic.kinematics import local_transform
-from symbolic.rnea import NumericChain, random_states
+from symbolic.rnea import NumericChain, random_states, regressor_batch
 from symbolic.standard_parameters import KINDS, LinkParameters, standard_parameter_names, standard_parameters
 
 
@@ -212,7 +212,7 @@ def derive_base_parameters(desc: RobotDescription, *, check_states: int = 1000, 
     chain = NumericChain(desc)
     count = max(20, 3 * len(names) // max(1, n) + 10)
     q, qd, qdd = random_states(n, count, seed)
-    Y = np.vstack([chain.regressor(q[k], qd[k], qdd[k]) for k in range(count)])
+    Y = regressor_batch(chain, q, qd, qdd).reshape(count * n, -1)
     col_scale = np.linalg.norm(Y, axis=0)
     top = float(col_scale.max())
     # numerical rank by QR with column pivoting of the whole standard
@@ -286,12 +286,11 @@ def derive_base_parameters(desc: RobotDescription, *, check_states: int = 1000, 
         if bp.kind == "inertial":
             p_base[names.index(bp.standard)] = bp.value
     qc, qdc, qddc = random_states(n, check_states, seed + 1)
-    worst = 0.0
-    for k in range(check_states):
-        Yk = chain.regressor(qc[k], qdc[k], qddc[k])
-        full = Yk @ std_values
-        base = Yk @ p_base
-        worst = max(worst, float(np.abs(full - base).max() / max(np.abs(full).max(), 1e-300)))
+    Yc = regressor_batch(chain, qc, qdc, qddc)  # (K, n, 10 n)
+    full = Yc @ std_values
+    base_tau = Yc @ p_base
+    scale = np.maximum(np.abs(full).max(axis=1), 1e-300)
+    worst = float((np.abs(full - base_tau).max(axis=1) / scale).max()) if check_states else 0.0
     return BaseParameterSet(
         parameters=tuple(params),
         rank=rank,

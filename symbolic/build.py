@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import sympy as sp
 
 from symbolic import __version__
@@ -59,6 +60,9 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
     timings["derivation"] = time.perf_counter() - t0
     t = time.perf_counter()
     functions, specs = build_functions(desc, model)
+    fF = next(f for f in functions if f.name() == "F")
+    n = desc.n
+    tau_op = [float(v) for v in np.asarray(fF(desc.op[:n], desc.op[n:], base.values)).ravel()]
     for f in functions:
         f.save(str(folder / f"{f.name()}.casadi"))
     timings["casadi_functions"] = time.perf_counter() - t
@@ -114,7 +118,7 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
         "numeric_groupings": list(base.numeric_groupings),
         "base_model_reproduction": {"max_rel_error": base.reproduction_error, "states": base.n_check_states},
         "potential_offset_J": meta_u_offset,
-        "tau_op": [float(v.xreplace(sub).xreplace(dict(zip(model.a, base.values)))) for v in model.tau_op],
+        "tau_op": tau_op,
         "functions": [{"name": s.name, "inputs": [list(i) for i in s.inputs], "output": list(s.output)} for s in specs],
         "timings_s": timings,
     }

@@ -142,8 +142,19 @@ def build_functions(desc: RobotDescription, model: SymbolicModel) -> tuple[list[
     U = tr(model.U)
     phi_d = tr.matrix(model.phi_d)
     phi_e = tr.matrix(model.phi_e)
-    A = tr.matrix(model.A)
-    B = tr.matrix(model.B)
+    # eq. (6): symbolic expansion of x' = [qd; M^-1 (tau - F)] about (op, tau_op
+    # = F(op)), where the dM/dq term vanishes; CasADi differentiates F on the
+    # expression graph and M(op) is solved symbolically in the generated code
+    xs = ca.vertcat(q, qd)
+    op = ca.DM(desc.op)
+    dF_op = ca.substitute(ca.jacobian(F, xs), xs, op)
+    M_op = ca.substitute(M, xs, op) if M.numel() else M
+    S = ca.DM.zeros(n, na)
+    for c, j in enumerate(desc.actuated):
+        S[j, c] = 1.0
+    lower = ca.solve(M_op, ca.horzcat(-dF_op, S))
+    A = ca.vertcat(ca.horzcat(ca.DM.zeros(n, n), ca.DM.eye(n)), lower[:, : 2 * n])
+    B = ca.vertcat(ca.DM.zeros(n, na), lower[:, 2 * n :])
     qdd_fd = ca.solve(M, tau - F)
     # Coriolis matrix by Christoffel symbols of the first kind
     dM = [ca.jacobian(M[:, j], q) for j in range(n)]  # dM[j][i, k] = dM_ij / dq_k
@@ -161,6 +172,10 @@ def build_functions(desc: RobotDescription, model: SymbolicModel) -> tuple[list[
     fd_x = ca.substitute(qdd_fd, ca.vertcat(q, qd), ca.vertcat(x_q, x_qd))
     xdot = ca.vertcat(x_qd, fd_x)
 
+    # every output dense: the flat wrappers and CompiledModel read outputs as
+    # dense column-major blocks, and structural zeros would shift entries
+    M, F, G, C, A, B = (ca.densify(v) for v in (M, F, G, C, A, B))
+    phi_d, phi_e, qdd_fd, xdot = (ca.densify(v) for v in (phi_d, phi_e, qdd_fd, xdot))
     opts = {"cse": True}
     fns = [
         (ca.Function("fd", [q, qd, tau, a], [qdd_fd], opts), [("q", n, True), ("qd", n, True), ("tau", n, True), ("a", nb, False)], (n, 1)),

@@ -1,12 +1,18 @@
 """Energies, equations of motion and regressors, written in base parameters.
 
-Everything is linear in the parameters, so the derivation works one base
-parameter at a time: for each one it takes the coefficient of that
-parameter in the kinetic energy (a quadratic form ``qd^T K_b qd / 2``) and in
-the potential energy, and builds its column of the energy regressor
-``phi_e`` and of the dynamic regressor ``phi_d`` by the Lagrange equation (2).
-No ``simplify`` is ever called; expressions are expanded polynomials in the
-sines and cosines of the joint angles.
+The dynamic regressor comes from a symbolic recursive Newton–Euler pass
+(Khalil and Dombre): the wrench of link ``j`` about its origin is linear in
+its ten standard parameters, ``[f; n] = A_j (XX ... M)``, and a torque is
+the projection of the wrenches carried down the chain.  The columns of the
+base parameters are the columns of the standard parameters they keep (the
+grouping only moves other parameters into them), so only those columns are
+built.  No expression is differentiated, expanded or simplified:
+
+* ``phi_d(q, qd, qdd)``: Newton–Euler with gravity as a base acceleration;
+* ``M(q)``, column ``k``: the same pass with ``qd = 0``, ``qdd = e_k``, no gravity;
+* ``F = phi_d(q, qd, 0) a`` and ``G = phi_d(q, 0, 0) a``;
+* ``phi_e(q, qd)``: each kept parameter's coefficient in ``T`` (from the link
+  velocities) and in ``U`` (from the link poses), eq. (1).
 
 Results (eq. 3 and 4 of the paper)::
 
@@ -24,7 +30,8 @@ import sympy as sp
 
 from symbolic.base_parameters import BaseParameterSet
 from symbolic.description import RobotDescription
-from symbolic.kinematics import JointVariables, link_motions
+from symbolic.kinematics import JointVariables, link_motions, local_transform
+from symbolic.standard_parameters import KINDS
 
 
 @dataclass(frozen=True)
@@ -50,10 +57,11 @@ class SymbolicModel:
     phi_d : sympy.Matrix (n, n_base)
         Dynamic regressor: ``phi_d a = M qdd + F``.  (The paper writes
         ``phi_d^T a``; here rows are joints.)
-    A, B : sympy.Matrix
-        Linearization (eq. 6) at the operating point, shapes (2n, 2n) and
-        (2n, n_actuated), symbolic in ``a``.
-    tau_op : sympy.Matrix (n, 1)
+    M_op, dF_op : sympy.Matrix or None
+        The series-expansion coefficients of eq. (6) at the operating point,
+        ``M(op)`` (n, n) and ``dF/dx (op)`` (n, 2n), when derived with
+        ``linearize=True`` (the generated code differentiates ``F`` itself).
+    tau_op : sympy.Matrix (n, 1) or None
         Torque that holds the operating point (``F`` there).
     """
 
@@ -66,25 +74,88 @@ class SymbolicModel:
     U: sp.Expr
     phi_e: sp.Matrix
     phi_d: sp.Matrix
-    A: sp.Matrix
-    B: sp.Matrix
-    tau_op: sp.Matrix
+    M_op: sp.Matrix | None = None
+    dF_op: sp.Matrix | None = None
+    tau_op: sp.Matrix | None = None
 
 
-def _quadratic_coefficients(link_w: sp.Matrix, link_v: sp.Matrix, qd: tuple[sp.Symbol, ...]):
-    """Jacobians of w and v with respect to qd (both are linear in qd)."""
-    Jw = link_w.jacobian(qd)
-    Jv = link_v.jacobian(qd)
-    return Jw, Jv
+def _skew(v: sp.Matrix) -> sp.Matrix:
+    return sp.Matrix([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
 
 
-def _sym_outer(x: sp.Matrix, y: sp.Matrix) -> sp.Matrix:
-    """``x^T y + y^T x`` for row vectors x, y (the Hessian of (x.qd)(y.qd))."""
-    P = x.T * y
-    return (P + P.T).applyfunc(sp.expand)
+def _dot_j(w: sp.Matrix) -> sp.Matrix:
+    """K with ``J w = K (XX XY XZ YY YZ ZZ)``."""
+    x, y, z = w
+    return sp.Matrix([[x, y, z, 0, 0, 0], [0, x, 0, y, z, 0], [0, 0, x, 0, y, z]])
 
 
-def derive_model(desc: RobotDescription, base: BaseParameterSet, *, linearize: bool = True) -> SymbolicModel:
+def newton_euler_columns(
+    desc: RobotDescription,
+    q: tuple[sp.Expr, ...],
+    qd: tuple[sp.Expr, ...],
+    qdd: tuple[sp.Expr, ...],
+    gravity: sp.Matrix,
+    columns: list[tuple[int, int]],
+) -> sp.Matrix:
+    """Joint torques per unit standard parameter, for the given columns.
+
+    Parameters
+    ----------
+    q, qd, qdd : tuple of sympy.Expr
+        Joint positions, rates and accelerations (symbols or numbers).
+    gravity : sympy.Matrix (3, 1)
+        Gravity in the base frame (zero for the mass matrix).
+    columns : list of (link, kind)
+        0-based link and index into :data:`~symbolic.standard_parameters.KINDS`.
+
+    Returns
+    -------
+    sympy.Matrix (n, len(columns))
+    """
+    n = desc.n
+    ez = sp.Matrix([0, 0, 1])
+    w = sp.zeros(3, 1)
+    wd = sp.zeros(3, 1)
+    vd = -gravity
+    Rs, ps, own = [], [], []
+    for i, joint in enumerate(desc.joints):
+        R, p = local_transform(desc, i, q[i])
+        Rt = R.T
+        vd = Rt * (vd + wd.cross(p) + w.cross(w.cross(p)))
+        w_prev = Rt * w
+        wd = Rt * wd
+        if joint.kind == "revolute":
+            w = w_prev + qd[i] * ez
+            wd = wd + qdd[i] * ez + w_prev.cross(qd[i] * ez)
+        else:
+            w = w_prev
+            vd = vd + qdd[i] * ez + 2 * w.cross(qd[i] * ez)
+        Sw = _skew(w)
+        A = sp.zeros(6, 10)
+        A[0:3, 6:9] = _skew(wd) + Sw * Sw
+        A[0:3, 9] = vd
+        A[3:6, 0:6] = _dot_j(wd) + Sw * _dot_j(w)
+        A[3:6, 6:9] = -_skew(vd)
+        Rs.append(R)
+        ps.append(p)
+        own.append(A)
+    out = sp.zeros(n, len(columns))
+    for c, (j, k) in enumerate(columns):
+        W = own[j][:, k]
+        for i in range(j, -1, -1):
+            out[i, c] = W[5] if desc.joints[i].kind == "revolute" else W[2]
+            if i > 0:
+                f = Rs[i] * W[0:3, 0]
+                W = f.col_join(Rs[i] * W[3:6, 0] + _skew(ps[i]) * f)
+    return out
+
+
+def _column(std_name: str) -> tuple[int, int]:
+    kind = std_name.rstrip("0123456789")
+    return int(std_name[len(kind) :]) - 1, KINDS.index(kind)
+
+
+def derive_model(desc: RobotDescription, base: BaseParameterSet, *, linearize: bool = False) -> SymbolicModel:
     """Derive the equations of motion and regressors of ``desc`` in base parameters.
 
     Parameters
@@ -94,96 +165,65 @@ def derive_model(desc: RobotDescription, base: BaseParameterSet, *, linearize: b
     base : BaseParameterSet
         Its base parameters (:func:`symbolic.base_parameters.derive_base_parameters`).
     linearize : bool
-        Also derive A and B at the operating point.
+        Also derive the coefficients of eq. (6) in sympy (:func:`linearize_at`).
+        The compiled model always has A and B: the generated code
+        differentiates F symbolically (CasADi) at the operating point.
     """
     n = desc.n
     jv = JointVariables.for_dof(n)
-    motions = link_motions(desc, jv)
     g = sp.Matrix(desc.gravity)
-    qd = sp.Matrix(jv.qd)
-    qdd = sp.Matrix(jv.qdd)
-
-    jac_cache: dict[int, tuple[sp.Matrix, sp.Matrix]] = {}
-
-    def jacobians(j: int) -> tuple[sp.Matrix, sp.Matrix]:
-        if j not in jac_cache:
-            jac_cache[j] = _quadratic_coefficients(motions[j].w, motions[j].v, jv.qd)
-        return jac_cache[j]
-
     a_syms = tuple(sp.Symbol(p.name, real=True) for p in base.parameters)
-    K_list: list[sp.Matrix] = []
-    U_list: list[sp.Expr] = []
-    for bp in base.parameters:
-        if bp.kind != "inertial":
-            K_list.append(sp.zeros(n, n))
-            U_list.append(sp.Integer(0))
-            continue
-        kind = bp.standard.rstrip("0123456789")
-        j = int(bp.standard[len(kind) :]) - 1
-        Jw, Jv = jacobians(j)
-        mo = motions[j]
-        rows = {"X": 0, "Y": 1, "Z": 2}
-        if kind in ("XX", "YY", "ZZ"):
-            r = Jw[rows[kind[0]], :]
-            K = (r.T * r).applyfunc(sp.expand)
-            U = sp.Integer(0)
-        elif kind in ("XY", "XZ", "YZ"):
-            K = _sym_outer(Jw[rows[kind[0]], :], Jw[rows[kind[1]], :])
-            U = sp.Integer(0)
-        elif kind in ("MX", "MY", "MZ"):
-            # T term: MS . (v x w); (v x w)_x = v_y w_z - v_z w_y, cyclic
-            c = rows[kind[1]]
-            a1, a2 = (c + 1) % 3, (c + 2) % 3
-            K = (_sym_outer(Jv[a1, :], Jw[a2, :]) - _sym_outer(Jv[a2, :], Jw[a1, :])).applyfunc(sp.expand)
-            U = sp.expand(-(g.T * mo.R[:, c])[0])
-        else:  # M
-            K = (Jv.T * Jv).applyfunc(sp.expand)
-            U = sp.expand(-(g.T * mo.p)[0])
-        K_list.append(K)
-        U_list.append(U)
+    inertial = [b for b, p in enumerate(base.parameters) if p.kind == "inertial"]
+    cols = [_column(base.parameters[b].standard) for b in inertial]
+    a_in = sp.Matrix([a_syms[b] for b in inertial])
 
+    Y = newton_euler_columns(desc, jv.q, jv.qd, jv.qdd, g, cols)
     nb = len(a_syms)
-    phi_e = sp.zeros(nb, 1)
     phi_d = sp.zeros(n, nb)
-    q = jv.q
+    for c, b in enumerate(inertial):
+        phi_d[:, b] = Y[:, c]
+    V_qd = sp.zeros(n, 1)
     for b, bp in enumerate(base.parameters):
         if bp.kind == "friction":
             j = int(bp.standard[1:]) - 1
             phi_d[j, b] = jv.qd[j]
-            continue
-        K, U = K_list[b], U_list[b]
-        Kqd = (K * qd).applyfunc(sp.expand)
-        T_b = sp.expand((qd.T * Kqd)[0] / 2)
-        phi_e[b] = sp.expand(T_b + U)
-        # d/dt (dT/dqd) - dT/dq + dU/dq
-        col = K * qdd
-        for i in range(n):
-            dd = sum((sp.diff(Kqd[i], q[k]) * jv.qd[k] for k in range(n)), sp.Integer(0))
-            col[i] = sp.expand(col[i] + dd - sp.diff(T_b, q[i]) + sp.diff(U, q[i]))
-        for i in range(n):
-            phi_d[i, b] = col[i]
+            V_qd[j] = a_syms[b] * jv.qd[j]
 
-    a_vec = sp.Matrix(a_syms)
+    zero = (sp.Integer(0),) * n
     M = sp.zeros(n, n)
-    for b in range(nb):
-        if base.parameters[b].kind == "inertial":
-            M += K_list[b] * a_syms[b]
-    M = M.applyfunc(sp.expand)
-    H = sp.expand((phi_e.T * a_vec)[0])
-    U_tot = sp.expand(sum((U_list[b] * a_syms[b] for b in range(nb)), sp.Integer(0)))
-    T_tot = sp.expand(H - U_tot)
-    full = (phi_d * a_vec).applyfunc(sp.expand)
-    zero_qdd = {s: 0 for s in jv.qdd}
-    F = full.xreplace(zero_qdd).applyfunc(sp.expand)
-    zero_qd = {s: 0 for s in jv.qd}
-    G = F.xreplace(zero_qd).applyfunc(sp.expand)
+    for k in range(n):
+        e_k = tuple(sp.Integer(1 if i == k else 0) for i in range(n))
+        M[:, k] = newton_euler_columns(desc, jv.q, zero, e_k, sp.zeros(3, 1), cols) * a_in
+    F = Y.xreplace({s: 0 for s in jv.qdd}) * a_in + V_qd
+    G = F.xreplace({s: 0 for s in jv.qd})
 
-    A = sp.zeros(2 * n, 2 * n)
-    B = sp.zeros(2 * n, len(desc.actuated))
-    tau_op = sp.zeros(n, 1)
+    # energy regressor: coefficient of each kept parameter in T and in U
+    motions = link_motions(desc, jv)
+    phi_e = sp.zeros(nb, 1)
+    U_tot = sp.Integer(0)
+    for c, b in enumerate(inertial):
+        j, k = cols[c]
+        mo = motions[j]
+        w, v = mo.w, mo.v
+        kind = KINDS[k]
+        axis = {"X": 0, "Y": 1, "Z": 2}
+        if kind in ("XX", "YY", "ZZ"):
+            T_b, U_b = w[axis[kind[0]]] ** 2 / 2, sp.Integer(0)
+        elif kind in ("XY", "XZ", "YZ"):
+            T_b, U_b = w[axis[kind[0]]] * w[axis[kind[1]]], sp.Integer(0)
+        elif kind in ("MX", "MY", "MZ"):
+            T_b, U_b = v.cross(w)[axis[kind[1]]], -(g.T * mo.R[:, axis[kind[1]]])[0]
+        else:  # M
+            T_b, U_b = (v.T * v)[0] / 2, -(g.T * mo.p)[0]
+        phi_e[b] = T_b + U_b
+        U_tot = U_tot + U_b * a_syms[b]
+    H = (phi_e.T * sp.Matrix(a_syms))[0]
+    T_tot = H - U_tot
+
+    M_op = dF_op = tau_op = None
     if linearize:
-        A, B, tau_op = linearize_at(desc, jv, M, F)
-    return SymbolicModel(jv=jv, a=a_syms, M=M, F=F, G=G, T=T_tot, U=U_tot, phi_e=phi_e, phi_d=phi_d, A=A, B=B, tau_op=tau_op)
+        M_op, dF_op, tau_op = linearize_at(desc, jv, M, F)
+    return SymbolicModel(jv=jv, a=a_syms, M=M, F=F, G=G, T=T_tot, U=U_tot, phi_e=phi_e, phi_d=phi_d, M_op=M_op, dF_op=dF_op, tau_op=tau_op)
 
 
 def _exact(v: float) -> sp.Expr:
@@ -195,28 +235,46 @@ def _exact(v: float) -> sp.Expr:
 
 
 def linearize_at(desc: RobotDescription, jv: JointVariables, M: sp.Matrix, F: sp.Matrix):
-    """Linearize ``x' = [qd; M^-1 (tau - F)]`` at the operating point (eq. 6).
+    """Series expansion of ``x' = [qd; M^-1 (tau - F)]`` at the operating point (eq. 6).
 
     The expansion is about ``(op, tau_op)`` with ``tau_op = F(op)``, the torque
-    that holds the operating point, so the term in ``dM/dq`` vanishes.
+    that holds the operating point, so the term in ``dM/dq`` vanishes and
+
+        A = [[0, I], [-M(op)^-1 dF/dq, -M(op)^-1 dF/dqd]],   B = [[0], [M(op)^-1 S]]
+
+    with ``S`` the actuated columns.  The coefficients ``M(op)`` and
+    ``dF/dx (op)`` are returned symbolically (in the base parameters); the
+    solve with ``M(op)`` is left to the generated code (CasADi's symbolic
+    ``solve``), because a symbolic 6 x 6 inverse in sympy takes minutes.
 
     Returns
     -------
-    A : sympy.Matrix (2n, 2n)
-    B : sympy.Matrix (2n, n_actuated)
+    M_op : sympy.Matrix (n, n)
+    dF_op : sympy.Matrix (n, 2n)
     tau_op : sympy.Matrix (n, 1)
     """
-    n = desc.n
     at = {s: _exact(float(v)) for s, v in zip(jv.q + jv.qd, desc.op)}
     x = sp.Matrix(jv.q + jv.qd)
-    dF = F.jacobian(x).xreplace(at).applyfunc(sp.expand)
-    Mop = M.xreplace(at).applyfunc(sp.expand)
-    tau_op = F.xreplace(at).applyfunc(sp.expand)
-    S = sp.zeros(n, len(desc.actuated))
+    dF = F.jacobian(x).xreplace(at)
+    Mop = M.xreplace(at)
+    tau_op = F.xreplace(at)
+    return Mop, dF, tau_op
+
+
+def selection(desc: RobotDescription) -> sp.Matrix:
+    """The n x n_actuated matrix that maps actuated inputs to joint torques."""
+    S = sp.zeros(desc.n, len(desc.actuated))
     for c, j in enumerate(desc.actuated):
         S[j, c] = 1
-    rhs = (-dF).row_join(S)
-    sol = Mop.LUsolve(rhs)
+    return S
+
+
+def symbolic_AB(model: "SymbolicModel", desc: RobotDescription) -> tuple[sp.Matrix, sp.Matrix]:
+    """A and B of eq. (6) fully in sympy (LU solve with symbolic parameters; slow beyond 4 joints)."""
+    n = desc.n
+    if model.M_op is None:
+        raise ValueError("derive the model with linearize=True first")
+    sol = model.M_op.LUsolve((-model.dF_op).row_join(selection(desc)))
     A = sp.zeros(n, n).row_join(sp.eye(n)).col_join(sol[:, : 2 * n])
     B = sp.zeros(n, len(desc.actuated)).col_join(sol[:, 2 * n :])
-    return A, B, tau_op
+    return A, B

@@ -105,10 +105,10 @@ def link_motions(desc: RobotDescription, jv: JointVariables) -> list[LinkMotion]
             w = w + jv.qd[i] * ez
         else:
             v = v + jv.qd[i] * ez
-        w = w.applyfunc(sp.expand)
-        v = v.applyfunc(sp.expand)
-        p0 = (p0 + R0 * pl).applyfunc(sp.expand)
-        R0 = (R0 * Rl).applyfunc(sp.expand)
+        # no expand: nested products stay compact (expanding multiplies terms
+        # link after link; a 6-joint arm went from seconds to minutes)
+        p0 = p0 + R0 * pl
+        R0 = R0 * Rl
         out.append(LinkMotion(R=R0, p=p0, w=w, v=v))
     return out
 

@@ -105,6 +105,81 @@ class NumericChain:
         return self.regressor(q, qd, qdd) @ p_std
 
 
+def _skew_b(v: np.ndarray) -> np.ndarray:
+    """Batched skew matrices, (K, 3) -> (K, 3, 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def _dot_j_b(w: np.ndarray) -> np.ndarray:
+    """Batched :func:`_dot_j`, (K, 3) -> (K, 3, 6)."""
+    K = np.zeros(w.shape[:-1] + (3, 6))
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    K[..., 0, 0], K[..., 0, 1], K[..., 0, 2] = x, y, z
+    K[..., 1, 1], K[..., 1, 3], K[..., 1, 4] = x, y, z
+    K[..., 2, 2], K[..., 2, 4], K[..., 2, 5] = x, y, z
+    return K
+
+
+def regressor_batch(chain: NumericChain, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray) -> np.ndarray:
+    """:meth:`NumericChain.regressor` at K states at once; shape (K, n, 10 n)."""
+    n, K = chain.n, Q.shape[0]
+    mv = lambda M, v: np.einsum("kij,kj->ki", M, v)  # noqa: E731
+    mtv = lambda M, v: np.einsum("kji,kj->ki", M, v)  # noqa: E731  (M^T v)
+    w = np.zeros((K, 3))
+    wd = np.zeros((K, 3))
+    vd = np.tile(-chain.gravity.astype(float), (K, 1))
+    Rs, ps, own = [], [], []
+    for i in range(n):
+        a, d, alpha, theta, kind = chain.rows[i]
+        th = theta + (Q[:, i] if kind == "revolute" else 0.0)
+        dd = d + (Q[:, i] if kind == "prismatic" else 0.0)
+        ca_, sa = np.cos(alpha), np.sin(alpha)
+        ct, st = np.cos(th) * np.ones(K), np.sin(th) * np.ones(K)
+        R = np.zeros((K, 3, 3))
+        R[:, 0, 0], R[:, 0, 1] = ct, -st
+        R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = ca_ * st, ca_ * ct, -sa
+        R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = sa * st, sa * ct, ca_
+        p = np.zeros((K, 3))
+        p[:, 0], p[:, 1], p[:, 2] = a, -sa * dd, ca_ * dd
+        vd = mtv(R, vd + np.cross(wd, p) + np.cross(w, np.cross(w, p)))
+        w_prev = mtv(R, w)
+        wd = mtv(R, wd)
+        ez = np.zeros((K, 3))
+        if kind == "revolute":
+            ez[:, 2] = QD[:, i]
+            w = w_prev + ez
+            wd = wd + np.cross(w_prev, ez)
+            wd[:, 2] += QDD[:, i]
+        else:
+            ez[:, 2] = QD[:, i]
+            w = w_prev
+            vd = vd + 2.0 * np.cross(w, ez)
+            vd[:, 2] += QDD[:, i]
+        A = np.zeros((K, 6, 10))
+        Sw, Swd = _skew_b(w), _skew_b(wd)
+        A[:, 0:3, 6:9] = Swd + Sw @ Sw
+        A[:, 0:3, 9] = vd
+        A[:, 3:6, 0:6] = _dot_j_b(wd) + Sw @ _dot_j_b(w)
+        A[:, 3:6, 6:9] = -_skew_b(vd)
+        Rs.append(R)
+        ps.append(p)
+        own.append(A)
+    Y = np.zeros((K, n, 10 * n))
+    for j in range(n):
+        W = own[j].copy()
+        for i in range(j, -1, -1):
+            Y[:, i, 10 * j : 10 * j + 10] = W[:, 5] if chain.rows[i][4] == "revolute" else W[:, 2]
+            if i > 0:
+                R, p = Rs[i], ps[i]
+                f = R @ W[:, 0:3]
+                W = np.concatenate([f, R @ W[:, 3:6] + _skew_b(p) @ f], axis=1)
+    return Y
+
+
 def random_states(n: int, count: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Seeded random ``(q, qd, qdd)``, each of shape (count, n)."""
     rng = np.random.default_rng(seed)
@@ -119,4 +194,4 @@ def numeric_standard_regressor(desc: RobotDescription, count: int = 40, seed: in
     """Stacked standard inertial regressor over ``count`` random states; shape (count n, 10 n)."""
     chain = NumericChain(desc)
     q, qd, qdd = random_states(desc.n, count, seed)
-    return np.vstack([chain.regressor(q[k], qd[k], qdd[k]) for k in range(count)])
+    return regressor_batch(chain, q, qd, qdd).reshape(count * desc.n, -1)
