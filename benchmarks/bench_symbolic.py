@@ -53,13 +53,14 @@ CHILD = textwrap.dedent(
         out.update(description=t1 - t0, base_parameters=t2 - t1, n_base=len(base.parameters),
                    n_base_inertial=base.n_inertial, rank=base.rank, rank_general=base.rank_general)
         print("PARTIAL " + json.dumps(out), flush=True)
-        # derive_model(desc, base) in two timed steps: EoM, then the linearization (eq. 6)
-        from symbolic.dynamics import linearize_at
-        model = derive_model(desc, base, linearize=False)
+        # derive_model(desc, base) in two timed steps: EoM, then the CasADi
+        # functions, where A and B (eq. 6) are differentiated symbolically
+        from symbolic.codegen import build_functions
+        model = derive_model(desc, base)
         t3 = time.perf_counter()
         out["eom"] = t3 - t2
         print("PARTIAL " + json.dumps(out), flush=True)
-        M_op, dF_op, tau_op = linearize_at(desc, model.jv, model.M, model.F)
+        build_functions(desc, model)
         t4 = time.perf_counter()
         out.update(total=t4 - t0, linearization=t4 - t3)
     elif task == "compile":
@@ -277,7 +278,7 @@ def add_derivation(t: "Table", label: str, d: list[dict], timeout: float, extra:
     t.add("  of which base parameters", col(d, "base_parameters"))
     t.add("  of which EoM (M, F, regressors)", col(d, "eom"))
     if not any("timeout" in r for r in d):
-        t.add("  of which linearization (A, B symbolic in a)", col(d, "linearization"))
+        t.add("  of which CasADi functions incl. A, B (symbolic jacobian)", col(d, "linearization"))
 
 
 def main() -> None:

@@ -431,6 +431,10 @@ def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json) -
         for e, why in res["unavailable"].items():
             click.echo(f"{e:7s} unavailable: {why}")
         click.echo(f"identification: {out / 'identification.json'}")
+    if (out / "report.json").is_file():  # a compare run: add the section to its report
+        from harness.report import render
+
+        render(out)
     sys.exit(0 if res["ok"] else 1)
 
 

@@ -860,6 +860,10 @@ def render(run_dir: Path) -> list[Path]:
             doc.note(nt)
 
     _static(doc, report, sims)
+    ident = run_dir / "identification.html"
+    if ident.is_file():  # written by `xval identify --out <this run>`
+        doc.md.append("## Base-parameter identification\n\nSee `identification.html` and `identification.json` in this folder.\n")
+        doc.html.append(ident.read_text(encoding="utf-8"))
     _settings(doc, report, sims)
     _versions(doc, report)
 
