@@ -94,6 +94,18 @@ class CompiledModel:
             raise FloatingPointError(f"evaluation of {name} failed")
         return out.T.copy()
 
+    def _vec1(self, name: str, *inputs: np.ndarray) -> np.ndarray:
+        """:meth:`_call1` for a column-vector output, returned as shape (rows,)."""
+        fast = self._fast.get(name)
+        if fast is None:
+            return self._call1(name, *inputs)[:, 0]
+        fn, bufs, addrs, out, out_addr = fast
+        for b, x in zip(bufs, inputs):
+            b[:] = x
+        if fn(1, *addrs, out_addr) != 0:
+            raise FloatingPointError(f"evaluation of {name} failed")
+        return out[0].copy()
+
     def _call(self, name: str, count: int, *inputs: np.ndarray) -> np.ndarray:
         spec = self._specs[name]
         rows, cols = spec["output"]
@@ -130,11 +142,11 @@ class CompiledModel:
     # ------------------------------------------------------------ single points
     def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """Joint accelerations ``M^-1 (tau - F)``, shape (n,)."""
-        return self._call1("fd", q, qd, tau, self._params(a))[:, 0]
+        return self._vec1("fd", q, qd, tau, self._params(a))
 
     def state_derivative(self, x: np.ndarray, tau: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``d/dt [q, qd]`` (eq. 4), shape (2n,)."""
-        return self._call1("xdot", x, tau, self._params(a))[:, 0]
+        return self._vec1("xdot", x, tau, self._params(a))
 
     def mass_matrix(self, q: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``M(q)``, shape (n, n)."""
@@ -142,11 +154,11 @@ class CompiledModel:
 
     def bias(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``F = C qd + V qd + G``, shape (n,)."""
-        return self._call1("F", q, qd, self._params(a))[:, 0]
+        return self._vec1("F", q, qd, self._params(a))
 
     def gravity(self, q: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``G(q)``, shape (n,)."""
-        return self._call1("G", q, self._params(a))[:, 0]
+        return self._vec1("G", q, self._params(a))
 
     def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``C(q, qd)`` from the Christoffel symbols of M, shape (n, n)."""
@@ -154,12 +166,12 @@ class CompiledModel:
 
     def energy(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> tuple[float, float]:
         """Kinetic and potential energy ``(T, U)``, J."""
-        e = self._call1("energy", q, qd, self._params(a))[:, 0]
+        e = self._vec1("energy", q, qd, self._params(a))
         return float(e[0]), float(e[1]) + self.potential_offset
 
     def hamiltonian(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> float:
         """``H = T + U``, J."""
-        return float(self._call1("energy", q, qd, self._params(a))[2, 0]) + self.potential_offset
+        return float(self._vec1("energy", q, qd, self._params(a))[2]) + self.potential_offset
 
     def phi_d(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Dynamic regressor, ``phi_d @ a = M qdd + F``; shape (n, n_base)."""
@@ -167,7 +179,7 @@ class CompiledModel:
 
     def phi_e(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Energy regressor, ``phi_e @ a = H - potential_offset``; shape (n_base,)."""
-        return self._call1("phi_e", q, qd)[:, 0]
+        return self._vec1("phi_e", q, qd)
 
     # ------------------------------------------------------------ batches
     def energies(self, Q: np.ndarray, QD: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
