@@ -346,6 +346,8 @@ def parse_description(text: str, path: str = "<string>") -> RobotDescription:
         for k, nm in enumerate(names):
             if not isinstance(nm, str):
                 raise r.fail(f"zero_pattern.parameters[{k}]", "expected a parameter name such as 'J1xy'")
+            if nm in names[:k]:
+                raise r.fail(f"zero_pattern.parameters[{k}]", f"{nm!r} is listed twice; list each parameter once")
         zero = frozenset(names)
 
     # ---- joints and links
@@ -497,6 +499,8 @@ def parse_description(text: str, path: str = "<string>") -> RobotDescription:
         valid = [f"q{j + 1}" for j in range(n)]
         if mname not in valid:
             raise r.fail(f"robot.measurements[{k}]", f"expected one of {', '.join(valid)}, got {mname!r}")
+        if valid.index(mname) in measurements:
+            raise r.fail(f"robot.measurements[{k}]", f"{mname} is listed twice; list each measured coordinate once")
         measurements.append(valid.index(mname))
 
     paper: dict[str, str] = {}
