@@ -326,7 +326,7 @@ def _build_report(opts, model, desc, controller: LQController, scen, runs, twins
         "xval_version": __version__,
         "robot": {
             "name": model.name,
-            "description": os.path.relpath(str(opts.robot)) if not str(opts.robot).startswith("/") else str(opts.robot),
+            "description": _portable(Path(opts.robot)),
             "description_hash": desc.digest,
             "model_key": model.key,
             "n": model.n,
@@ -416,6 +416,15 @@ def _write_run(opts, report, runs, twins, desc, controller, timings, t_start) ->
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _portable(path: Path) -> str:
+    """A description path relative to the project root when it lies inside it (reports move between machines)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        return str(path.resolve().relative_to(root))
+    except ValueError:
+        return str(path)
 
 
 def _unique(runs) -> list[RunResult]:
