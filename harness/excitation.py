@@ -298,10 +298,8 @@ def run_excitation(engine_name: str, desc: Any, model: CompiledModel, ex: Excita
             eng.apply(u)
             if engine_name == "mujoco":
                 # MuJoCo's qacc after an RK4 step belongs to a later stage, not to
-                # the starting state: reset (same state, new force) re-runs
-                # mj_forward, whose qacc is exactly qdd(q_k, qd_k, tau_k).
-                eng.reset(q, qd)
-                acc = np.asarray(eng.data.qacc[eng._dadr], dtype=float).copy()
+                # the starting state: ask the engine's own forward dynamics there
+                acc = eng.forward_acceleration(q, qd, u)
                 source = "MuJoCo d.qacc from mj_forward at the period's starting state (with the held torque)"
                 eng.step(1)
             else:

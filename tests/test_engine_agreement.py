@@ -82,3 +82,23 @@ def test_potential_energy_is_m_g_z(engines: dict[str, Engine]) -> None:
         T, U = e.energy(q, np.zeros(desc.n))
         assert T == 0.0
         assert U == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("engine", [pytest.param("mujoco", marks=pytest.mark.mujoco), pytest.param("dart", marks=pytest.mark.dart)])
+def test_forward_acceleration_matches_the_symbolic_model(engine, pendulum_model):
+    """The engine's own forward dynamics equals M^-1 (tau - F) of the compiled model."""
+    require_engine(engine)
+    from harness.engines import open_engine
+
+    eng = open_engine(engine, pendulum(), timestep=0.001)
+    rng = np.random.default_rng(5)
+    try:
+        worst = 0.0
+        for _ in range(20):
+            q, qd, tau = rng.uniform(-3, 3, 4), rng.normal(size=4), rng.normal(size=4) * 0.1
+            a_e = eng.forward_acceleration(q, qd, tau)
+            a_s = pendulum_model.forward_dynamics(q, qd, tau)
+            worst = max(worst, float(np.abs(a_e - a_s).max() / np.abs(a_s).max()))
+        assert worst < 1e-9
+    finally:
+        eng.close()

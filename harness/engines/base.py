@@ -85,6 +85,13 @@ class Engine(Protocol):
         """The engine's own ``qdd`` from the last step, shape (n,), or None if not exposed."""
         ...
 
+    def forward_acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray | None:
+        """The engine's own forward dynamics ``qdd(q, qd, tau)``, shape (n,), or None if it has none.
+
+        A query: it does not disturb the simulation state.
+        """
+        ...
+
     def body_inertials(self) -> dict[str, BodyInertial]:
         """Per-link inertial data read back from the loaded model, keyed by link name."""
         ...

@@ -278,6 +278,10 @@ class BulletEngine:
         damping = np.array([p.getJointInfo(c.body, j, physicsClientId=c.cid)[6] for j in self._joints])
         return np.array(h, dtype=float) + damping * qd
 
+    def forward_acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray | None:
+        """None: pybullet exposes no forward-dynamics query (only stepping)."""
+        return None
+
     def energy(self, q: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
         """``(T, U)`` from link states: ``T = sum m v.v/2 + w.(R I R^T w)/2``, ``U = -sum m g.p``, J."""
         c = self._scratch

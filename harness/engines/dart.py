@@ -184,6 +184,18 @@ class DartEngine:
         return np.asarray(self.skel.getAccelerations(), dtype=float)[self._dofs].copy()
 
     # ------------------------------------------------------------------ queries (scratch skeleton)
+    def forward_acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray | None:
+        """``computeForwardDynamics()`` at ``(q, qd)`` with forces ``tau`` (scratch skeleton), (n,)."""
+        sk = self._scratch
+        self._set(sk, self._sdofs, q, qd)
+        forces = np.zeros(sk.getNumDofs())
+        forces[self._sdofs] = as_vector(tau, self.n, "tau")
+        sk.setForces(forces)
+        sk.computeForwardDynamics()
+        out = np.asarray(sk.getAccelerations(), dtype=float)[self._sdofs].copy()
+        sk.setForces(np.zeros(sk.getNumDofs()))
+        return out
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """``getMassMatrix()``, (n, n)."""
         self._set(self._scratch, self._sdofs, q, np.zeros(self.n))
