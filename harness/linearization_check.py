@@ -137,8 +137,8 @@ def _mujoco(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: f
 
     m, d = eng.model, eng.data
     n = len(x0) // 2
-    dadr = np.asarray(eng._dadr)
-    qadr = np.asarray(eng._qadr)
+    dadr = eng.dof_addresses
+    qadr = eng.qpos_addresses
     if m.nq != m.nv:
         raise UsageError("linearization check: the MJCF has ball or free joints (nq != nv); only hinge/slide joints are supported")
     eng.apply(np.zeros(n))

@@ -200,6 +200,16 @@ class MujocoEngine:
         mujoco.mj_forward(self.model, s)
         return s
 
+    @property
+    def qpos_addresses(self) -> np.ndarray:
+        """Indices into ``data.qpos`` of the description's joints, in description order."""
+        return self._qadr.copy()
+
+    @property
+    def dof_addresses(self) -> np.ndarray:
+        """Indices into ``data.qvel`` (and qacc, qfrc_*) of the description's joints."""
+        return self._dadr.copy()
+
     def forward_acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray | None:
         """``qacc`` of ``mj_forward`` at ``(q, qd)`` with ``qfrc_applied = tau`` (scratch data), (n,)."""
         s = self._scratch
