@@ -16,10 +16,6 @@ Set ``XVAL_CACHE_DIR`` to keep the compiled model out of ``~/.cache``.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import importlib.metadata
-import os
-import platform
 import statistics
 import sys
 import time

@@ -29,6 +29,7 @@ def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO]:
         os.fsync(fh.fileno())
         fh.close()
         os.replace(tmp, path)
+        _fsync_folder(path.parent)
     except BaseException:
         fh.close()
         try:
@@ -36,6 +37,20 @@ def atomic_open(path: str | Path, mode: str = "w") -> Iterator[IO]:
         except FileNotFoundError:
             pass
         raise
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (not possible on every platform)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def write_text(path: str | Path, text: str) -> Path:

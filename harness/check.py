@@ -31,14 +31,11 @@ Run as ``python -m harness.check [DESCRIPTION] [--urdf FILE] [--mjcf FILE]``
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import math
 import os
 import sys
-import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any

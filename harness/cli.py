@@ -8,7 +8,6 @@ never a traceback.
 from __future__ import annotations
 
 import json
-import os
 import sys
 import tempfile
 from pathlib import Path

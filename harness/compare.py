@@ -314,7 +314,8 @@ def _build_report(opts, model, desc, controller: LQController, scen, runs, twins
         if "lq" in per:
             entry["lq_final_error_rad"] = per["lq"].get("final_error_from_op_rad")
             # stabilization is judged on the paper's full 5 s run only
-            entry["lq_full_length"] = (per["lq"].get("duration_s") or 0.0) >= all_lq_duration(scen) - 1e-9 and all_lq_duration(scen) >= 5.0 - 1e-9
+            lq_len = all_lq_duration(scen)
+            entry["lq_full_length"] = lq_len >= 5.0 - 1e-9 and (per["lq"].get("duration_s") or 0.0) >= lq_len - 1e-9
         entry["verdict"] = _verdict(sim, entry)
         engines_out[sim] = entry
     try:

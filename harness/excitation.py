@@ -110,26 +110,25 @@ def _proxy(model: CompiledModel, x: Any, ca: Any, duration: float, h: float) -> 
         qdd = ca.sum2(-A * ca.repmat(wl * s, 2, 1) + B * ca.repmat(wl * c, 2, 1))
         return q, qd, qdd
 
-    def pend_rhs(t: float, xp: Any) -> Any:
+    def pend_state(t: float, xp: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
+        """Full (q, qd), the commanded arm acceleration, the free pendulum's acceleration, M and F."""
         qa, qda, qdda = arm(t)
         q = ca.vertcat(qa, xp[0:2])
         qd = ca.vertcat(qda, xp[2:4])
         M = Mf(q, p)
         F = Ff(q, qd, p)
-        qddp = ca.solve(M[2:4, 2:4], -(M[2:4, 0:2] @ qdda + F[2:4]))
-        return ca.vertcat(xp[2:4], qddp)
+        return q, qd, qdda, ca.solve(M[2:4, 2:4], -(M[2:4, 0:2] @ qdda + F[2:4])), M, F
+
+    def pend_rhs(t: float, xp: Any) -> Any:
+        return ca.vertcat(xp[2:4], pend_state(t, xp)[3])
 
     N = int(round(duration / h))
     xp = ca.DM([Q_START[2], Q_START[3], 0.0, 0.0])
     rows, speeds, torques, pend = [], [], [], []
     for k in range(N + 1):
         t = k * h
-        qa, qda, qdda = arm(t)
-        q = ca.vertcat(qa, xp[0:2])
-        qd = ca.vertcat(qda, xp[2:4])
-        M = Mf(q, p)
-        F = Ff(q, qd, p)
-        qddp = ca.solve(M[2:4, 2:4], -(M[2:4, 0:2] @ qdda + F[2:4]))
+        q, qd, qdda, qddp, M, F = pend_state(t, xp)
+        qda = qd[0:2]
         qdd = ca.vertcat(qdda, qddp)
         rows.append(phif(q, qd, qdd))
         speeds.append(qda)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from harness.atomic import write_text
-from harness.excitation import DT, DURATION, Excitation, ExcitationRun, optimize_excitation, run_excitation
+from harness.excitation import DT, DURATION, ExcitationRun, optimize_excitation, run_excitation
 from symbolic.errors import UsageError
 from symbolic.model import CompiledModel
 

@@ -35,7 +35,6 @@ Reported per engine: ``max|Ad_engine - Ad_symbolic|`` and the same for ``B``.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -105,6 +104,24 @@ def symbolic_discrete(model: CompiledModel, h: float, integrator: str) -> tuple[
 
 
 # ---------------------------------------------------------------------- engine side
+def _central_differences(
+    step: Any, x0: np.ndarray, tau0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of a one-step map ``step(x, tau)`` in x and in the actuated torques, by centred differences."""
+    n = len(x0) // 2
+    Ad = np.empty((2 * n, 2 * n))
+    for i in range(2 * n):
+        dx = np.zeros(2 * n)
+        dx[i] = eps_x
+        Ad[:, i] = (step(x0 + dx, tau0) - step(x0 - dx, tau0)) / (2 * eps_x)
+    Bd = np.empty((2 * n, len(act)))
+    for c, j in enumerate(act):
+        du = np.zeros(n)
+        du[j] = eps_u
+        Bd[:, c] = (step(x0, tau0 + du) - step(x0, tau0 - du)) / (2 * eps_u)
+    return Ad, Bd
+
+
 def _fd_step(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float) -> tuple[np.ndarray, np.ndarray]:
     """Centred differences of one adapter step: ``reset(x)``, ``apply(tau)``, ``step(1)``, ``state()``."""
     n = len(x0) // 2
@@ -117,16 +134,7 @@ def _fd_step(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: 
         q, qd = eng.state()
         return np.concatenate([q, qd])
 
-    Ad = np.empty((2 * n, 2 * n))
-    for i in range(2 * n):
-        dx = np.zeros(2 * n)
-        dx[i] = eps_x
-        Ad[:, i] = (step(x0 + dx, tau0) - step(x0 - dx, tau0)) / (2 * eps_x)
-    Bd = np.empty((2 * n, len(act)))
-    for c, j in enumerate(act):
-        du = np.zeros(n)
-        du[j] = eps_u
-        Bd[:, c] = (step(x0, tau0 + du) - step(x0, tau0 - du)) / (2 * eps_u)
+    Ad, Bd = _central_differences(step, x0, tau0, act, eps_x, eps_u)
     eng.apply(tau0)
     return Ad, Bd
 
@@ -164,16 +172,7 @@ def _mujoco(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: f
         return np.concatenate([scratch.qpos[qadr], scratch.qvel[dadr]])
 
     tau0 = np.zeros(n)
-    A_hand = np.empty((2 * n, 2 * n))
-    for i in range(2 * n):
-        dx = np.zeros(2 * n)
-        dx[i] = eps_x
-        A_hand[:, i] = (step(x0 + dx, tau0) - step(x0 - dx, tau0)) / (2 * eps_x)
-    Bd = np.empty((2 * n, len(act)))
-    for c, j in enumerate(act):
-        du = np.zeros(n)
-        du[j] = eps_u
-        Bd[:, c] = (step(x0, tau0 + du) - step(x0, tau0 - du)) / (2 * eps_u)
+    A_hand, Bd = _central_differences(step, x0, tau0, act, eps_x, eps_u)
     if A_mjd is None:
         method_A = (
             f"mjd_transitionFD does not support RK4 (MuJoCo {mujoco.__version__}): centred differences of mj_step "

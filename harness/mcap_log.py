@@ -50,15 +50,16 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.records import Chunk, DataEnd, Footer, Message
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
+from harness.atomic import atomic_open
+from harness.jsonable import to_jsonable
 from harness.results import RunResult, Trajectory
-from symbolic.kinematics import numeric_chain
+from symbolic.kinematics import link_poses, numeric_chain
 
 __all__ = [
     "COMPRESSION",
     "OWN_SCHEMAS",
     "PALETTE",
     "format_summary",
-    "link_poses",
     "read_trajectories",
     "summarize",
     "write_scenario_mcap",
@@ -216,49 +217,6 @@ def _quat(R: np.ndarray) -> np.ndarray:
     q = np.take_along_axis(cand, pick[..., None, None], -2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., 3:4] < 0, -q, q)  # w >= 0
-
-
-def link_poses(chain: list[tuple[float, float, float, float, str]], q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World poses of every link frame for many configurations at once.
-
-    Same frames and arithmetic as :func:`symbolic.kinematics.forward_kinematics`, vectorized.
-
-    Parameters
-    ----------
-    chain : list
-        :func:`symbolic.kinematics.numeric_chain` rows ``(a, d, alpha, theta, kind)`` (m, rad).
-    q : numpy.ndarray, shape (K, n)
-        Joint positions, rad (m).
-
-    Returns
-    -------
-    R : numpy.ndarray, shape (K, n, 3, 3)
-        Orientation of link frame i in the base (world) frame.
-    p : numpy.ndarray, shape (K, n, 3)
-        Origin of link frame i in the base frame, m.
-    """
-    q = np.atleast_2d(np.asarray(q, float))
-    K, n = q.shape[0], len(chain)
-    Rs = np.empty((K, n, 3, 3))
-    ps = np.empty((K, n, 3))
-    R0 = np.broadcast_to(np.eye(3), (K, 3, 3))
-    p0 = np.zeros((K, 3))
-    for i, (a, d, alpha, theta, kind) in enumerate(chain):
-        th = theta + (q[:, i] if kind == "revolute" else 0.0)
-        dd = d + (q[:, i] if kind == "prismatic" else 0.0)
-        th = np.broadcast_to(th, (K,))
-        dd = np.broadcast_to(dd, (K,))
-        ca, sa = np.cos(alpha), np.sin(alpha)
-        ct, st = np.cos(th), np.sin(th)
-        Rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
-        Rz = np.zeros((K, 3, 3))
-        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = ct, -st, st, ct, 1.0
-        Rl = Rx @ Rz
-        pl = np.stack([np.full(K, a), -sa * dd, ca * dd], -1)
-        p0 = p0 + np.einsum("kij,kj->ki", R0, pl)
-        R0 = R0 @ Rl
-        Rs[:, i], ps[:, i] = R0, p0
-    return Rs, ps
 
 
 def _relative(Rs: np.ndarray, ps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -578,21 +536,7 @@ def _run_record(run: RunResult, topics: list[str]) -> dict[str, Any]:
 
 def _json_text(v: Any) -> str:
     """A metadata value as a JSON string (non-finite floats become null)."""
-    def clean(o: Any) -> Any:
-        if isinstance(o, float):
-            return o if math.isfinite(o) else None
-        if isinstance(o, dict):
-            return {str(k): clean(x) for k, x in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(x) for x in o]
-        if isinstance(o, np.ndarray):
-            return clean(o.tolist())
-        if isinstance(o, np.generic):
-            return clean(o.item())
-        if isinstance(o, Path):
-            return str(o)
-        return o
-    return json.dumps(clean(v), sort_keys=True, allow_nan=False, default=str)
+    return json.dumps(to_jsonable(v), sort_keys=True, allow_nan=False, default=str)
 
 
 def write_scenario_mcap(
@@ -644,8 +588,6 @@ def write_scenario_mcap(
     ref_run = next((r for r in runs if r.simulator == reference and r.trajectory is not None), None)
     ref = ref_run.trajectory if ref_run is not None else None
 
-    tmp = final.parent / f".{final.name}.tmp-{os.getpid()}"
-    f = None
     # ~10^5 short-lived objects, no cycles: the cyclic GC would only rescan the caller's
     # (large, e.g. sympy) heap over and over.
     gc_was_enabled = gc.isenabled()
@@ -672,66 +614,62 @@ def write_scenario_mcap(
             index |= IndexType.CHUNK | IndexType.MESSAGE
         if attachments:
             index |= IndexType.ATTACHMENT
-        f = open(tmp, "wb")
-        w = Writer(
-            f, compression=COMPRESSION, index_types=index, repeat_channels=bool(channels),
-            repeat_schemas=bool(channels), enable_data_crcs=True,
-        )
-        w.start(profile=PROFILE, library=f"xval-harness/{_version()}; {LIBRARY_IDENTIFIER}")
-        schema_ids: dict[str, int] = {}
-        channel_ids: dict[str, int] = {}
-        for topic, schema in channels:
-            if schema not in schema_ids:
-                schema_ids[schema] = w.register_schema(name=schema, encoding="jsonschema", data=_schema_bytes(schema))
-            if topic in channel_ids:
-                raise ValueError(f"two runs publish on {topic}: simulator names must be unique")
-            channel_ids[topic] = w.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_ids[schema],
-                metadata={"simulator": topic.split("/")[1], "scenario": scenario},
-            )
-        seq: Counter[str] = Counter()
-        add = w.add_message
-        for ns, topic, data in messages:
-            add(channel_id=channel_ids[topic], log_time=ns, data=data, publish_time=ns, sequence=seq[topic])
-            seq[topic] += 1
-        w.add_metadata(RUN_METADATA, {str(k): v if isinstance(v, str) else _json_text(v) for k, v in metadata.items()})
-        w.add_metadata(
-            RUNS_METADATA,
-            {"scenario": scenario, "reference": reference, "format": "xval.mcap/1",
-             "runs": _json_text(records), "joints": _json_text(joint_names),
-             "frames": _json_text(["world"] + [link.name for link in desc.links])},
-        )
-        start = messages[0][0] if messages else 0
-        now = time.time_ns()
-        for name, data in attachments.items():
-            media = mimetypes.guess_type(name)[0] or "application/octet-stream"
-            w.add_attachment(create_time=now, log_time=start, name=name, media_type=media, data=bytes(data))
-        w.finish()
-        f.flush()
-        os.fsync(f.fileno())
-        f.close()
-        f = None
-        os.replace(tmp, final)
-    except BaseException:
-        if f is not None:
-            f.close()
-        try:
-            tmp.unlink()
-        except FileNotFoundError:
-            pass
-        raise
+        with atomic_open(final, "wb") as f:
+            _write(f, scenario, reference, desc, channels, messages, records, joint_names, metadata, attachments, index)
     finally:
         if gc_was_enabled:
             gc.enable()
-    try:  # make the rename durable; not possible on every platform
-        dfd = os.open(final.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
     return final
+
+
+def _write(
+    f: Any,
+    scenario: str,
+    reference: str,
+    desc: Any,
+    channels: list[tuple[str, str]],
+    messages: list[tuple[int, str, bytes]],
+    records: list[dict[str, Any]],
+    joint_names: list[str],
+    metadata: dict[str, Any],
+    attachments: dict[str, bytes],
+    index: IndexType,
+) -> None:
+    """Write the prepared channels, messages, metadata and attachments to the open file ``f``."""
+    w = Writer(
+        f, compression=COMPRESSION, index_types=index, repeat_channels=bool(channels),
+        repeat_schemas=bool(channels), enable_data_crcs=True,
+    )
+    w.start(profile=PROFILE, library=f"xval-harness/{_version()}; {LIBRARY_IDENTIFIER}")
+    schema_ids: dict[str, int] = {}
+    channel_ids: dict[str, int] = {}
+    for topic, schema in channels:
+        if schema not in schema_ids:
+            schema_ids[schema] = w.register_schema(name=schema, encoding="jsonschema", data=_schema_bytes(schema))
+        if topic in channel_ids:
+            raise ValueError(f"two runs publish on {topic}: simulator names must be unique")
+        channel_ids[topic] = w.register_channel(
+            topic=topic, message_encoding="json", schema_id=schema_ids[schema],
+            metadata={"simulator": topic.split("/")[1], "scenario": scenario},
+        )
+    seq: Counter[str] = Counter()
+    add = w.add_message
+    for ns, topic, data in messages:
+        add(channel_id=channel_ids[topic], log_time=ns, data=data, publish_time=ns, sequence=seq[topic])
+        seq[topic] += 1
+    w.add_metadata(RUN_METADATA, {str(k): v if isinstance(v, str) else _json_text(v) for k, v in metadata.items()})
+    w.add_metadata(
+        RUNS_METADATA,
+        {"scenario": scenario, "reference": reference, "format": "xval.mcap/1",
+         "runs": _json_text(records), "joints": _json_text(joint_names),
+         "frames": _json_text(["world"] + [link.name for link in desc.links])},
+    )
+    start = messages[0][0] if messages else 0
+    now = time.time_ns()
+    for name, data in attachments.items():
+        media = mimetypes.guess_type(name)[0] or "application/octet-stream"
+        w.add_attachment(create_time=now, log_time=start, name=name, media_type=media, data=bytes(data))
+    w.finish()
 
 
 # --------------------------------------------------------------------------- reading

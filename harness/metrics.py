@@ -83,7 +83,6 @@ def energy_balance(traj: Trajectory) -> dict:
         (sum of residuals, signed), ``drift_max_J`` (max |H(t) - H(0)|),
         ``work_total_J``.
     """
-    n = traj.n
     if len(traj.t) < 2:
         return {"balance_residual_max_J": None, "balance_residual_cumulative_J": None, "drift_max_J": None, "work_total_J": 0.0}
     r, W = residual_series(traj)
@@ -96,7 +95,6 @@ def energy_balance(traj: Trajectory) -> dict:
         "H0_J": _f(traj.H[0]),
         "n_intervals": int(len(traj.t) - 1),
     }
-    del n
 
 
 def residual_series(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:

@@ -41,12 +41,6 @@ REF_RTOL = 1.0e-12
 REF_ATOL = 1.0e-14
 
 
-class RunTimeout(XvalError):
-    """A run exceeded its wall-clock budget."""
-
-    exit_code = 1
-
-
 @dataclass(frozen=True)
 class RunConfig:
     """How to run a simulator.
@@ -81,7 +75,6 @@ def _command_fn(controller: LQController | None, scenario: Scenario, n: int) -> 
 
 
 def _closed_loop(
-    simulator: str,
     scenario: Scenario,
     x0: np.ndarray,
     dt: float,
@@ -195,7 +188,7 @@ def run_reference(
         return y
 
     x0 = scenario.x0(model.op)
-    traj, status, reason, t_div, wall = _closed_loop(name, scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
+    traj, status, reason, t_div, wall = _closed_loop(scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
     info = {
         "name": name,
         "version": "scipy " + __import__("scipy").__version__,
@@ -232,7 +225,7 @@ def run_cvodes(model: CompiledModel, controller: LQController | None, scenario: 
         return np.asarray(integ(x0=xk, p=uk)["xf"]).ravel()
 
     x0 = scenario.x0(model.op)
-    traj, status, reason, t_div, wall = _closed_loop("cvodes", scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
+    traj, status, reason, t_div, wall = _closed_loop(scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
     info = {"name": "cvodes", "version": "casadi " + ca.__version__, "integrator": "CVODES (Adams)", "timestep": None, "settings": {"reltol": {"value": tol, "default": 1e-6, "why": "cross-check of the reference"}, "linear_multistep_method": {"value": "adams", "default": "bdf", "why": "the problem is not stiff; Adams is more accurate per step here"}}}
     return RunResult("cvodes", scenario.name, status, reason, _finish(model, traj), wall, len(traj.t) - 1, info, t_div)
 
@@ -279,7 +272,7 @@ def run_engine(
         return np.concatenate([q, qd])
 
     try:
-        traj, status, reason, t_div, wall = _closed_loop(engine_name, scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
+        traj, status, reason, t_div, wall = _closed_loop(scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
         info = engine.info()
         if status == "ok" or np.isfinite(traj.x).all():
             E = np.array([engine.energy(x[:n], x[n:]) for x in traj.x])
@@ -357,7 +350,7 @@ def run_lockstep(
     else:
         raise ValueError(f"unknown scheme {scheme!r}")
     x0 = scenario.x0(model.op)
-    traj, status, reason, t_div, wall = _closed_loop(name, scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
+    traj, status, reason, t_div, wall = _closed_loop(scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
     info = {"name": name, "version": "xval", "integrator": scheme, "timestep": h, "settings": {}}
     return RunResult(name, scenario.name, status, reason, _finish(model, traj), wall, (len(traj.t) - 1) * cfg.substeps, info, t_div)
 

@@ -31,7 +31,7 @@ import sympy as sp
 from symbolic.description import RobotDescription
 from symbolic.kinematics import local_transform
 from symbolic.rnea import NumericChain, random_states, regressor_batch
-from symbolic.standard_parameters import KINDS, LinkParameters, standard_parameter_names, standard_parameters
+from symbolic.standard_parameters import LinkParameters, standard_parameter_names, standard_parameters
 
 
 @dataclass(frozen=True)

@@ -82,7 +82,6 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
         timings["c_compilation"] = time.perf_counter() - t
     if compiler is False or compiler is None:
         fallback_reason = "CasADi evaluator requested"
-    sub = desc.substitution()
     meta_u_offset = potential_offset(desc, model, base)
     meta: dict[str, Any] = {
         "xval_version": __version__,

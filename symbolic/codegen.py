@@ -165,9 +165,6 @@ def build_functions(desc: RobotDescription, model: SymbolicModel) -> tuple[list[
             for k in range(n):
                 acc = acc + 0.5 * (dM[j][i, k] + dM[k][i, j] - dM[k][j, i]) * qd[k]
             C[i, j] = acc
-    # the Jacobians are sparse, so C may hold structural zeros; the flat C entry
-    # points and CompiledModel._call expect dense column-major outputs
-    C = ca.densify(C)
     x_q, x_qd = x[:n], x[n:]
     fd_x = ca.substitute(qdd_fd, ca.vertcat(q, qd), ca.vertcat(x_q, x_qd))
     xdot = ca.vertcat(x_qd, fd_x)

@@ -259,22 +259,3 @@ def linearize_at(desc: RobotDescription, jv: JointVariables, M: sp.Matrix, F: sp
     Mop = M.xreplace(at)
     tau_op = F.xreplace(at)
     return Mop, dF, tau_op
-
-
-def selection(desc: RobotDescription) -> sp.Matrix:
-    """The n x n_actuated matrix that maps actuated inputs to joint torques."""
-    S = sp.zeros(desc.n, len(desc.actuated))
-    for c, j in enumerate(desc.actuated):
-        S[j, c] = 1
-    return S
-
-
-def symbolic_AB(model: "SymbolicModel", desc: RobotDescription) -> tuple[sp.Matrix, sp.Matrix]:
-    """A and B of eq. (6) fully in sympy (LU solve with symbolic parameters; slow beyond 4 joints)."""
-    n = desc.n
-    if model.M_op is None:
-        raise ValueError("derive the model with linearize=True first")
-    sol = model.M_op.LUsolve((-model.dF_op).row_join(selection(desc)))
-    A = sp.zeros(n, n).row_join(sp.eye(n)).col_join(sol[:, : 2 * n])
-    B = sp.zeros(n, len(desc.actuated)).col_join(sol[:, 2 * n :])
-    return A, B

@@ -152,7 +152,50 @@ def numeric_motions(
     return out
 
 
+def link_poses(chain: list[tuple[float, float, float, float, str]], q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World poses of every link frame for many configurations at once.
+
+    Same frames and arithmetic as :func:`numeric_motions`, vectorized over configurations.
+
+    Parameters
+    ----------
+    chain : list
+        :func:`numeric_chain` rows ``(a, d, alpha, theta, kind)`` (m, rad).
+    q : numpy.ndarray, shape (K, n)
+        Joint positions, rad (m).
+
+    Returns
+    -------
+    R : numpy.ndarray, shape (K, n, 3, 3)
+        Orientation of link frame i in the base (world) frame.
+    p : numpy.ndarray, shape (K, n, 3)
+        Origin of link frame i in the base frame, m.
+    """
+    q = np.atleast_2d(np.asarray(q, float))
+    K, n = q.shape[0], len(chain)
+    Rs = np.empty((K, n, 3, 3))
+    ps = np.empty((K, n, 3))
+    R0 = np.broadcast_to(np.eye(3), (K, 3, 3))
+    p0 = np.zeros((K, 3))
+    for i, (a, d, alpha, theta, kind) in enumerate(chain):
+        th = theta + (q[:, i] if kind == "revolute" else 0.0)
+        dd = d + (q[:, i] if kind == "prismatic" else 0.0)
+        th = np.broadcast_to(th, (K,))
+        dd = np.broadcast_to(dd, (K,))
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        ct, st = np.cos(th), np.sin(th)
+        Rx = np.array([[1, 0, 0], [0, ca, -sa], [0, sa, ca]])
+        Rz = np.zeros((K, 3, 3))
+        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = ct, -st, st, ct, 1.0
+        Rl = Rx @ Rz
+        pl = np.stack([np.full(K, a), -sa * dd, ca * dd], -1)
+        p0 = p0 + np.einsum("kij,kj->ki", R0, pl)
+        R0 = R0 @ Rl
+        Rs[:, i], ps[:, i] = R0, p0
+    return Rs, ps
+
+
 def forward_kinematics(desc: RobotDescription, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """Numeric pose ``(R, p)`` of every link frame in the base frame (rad, m)."""
-    chain = numeric_chain(desc)
-    return [(R, p) for R, p, _, _ in numeric_motions(chain, np.asarray(q, float), np.zeros(len(chain)))]
+    Rs, ps = link_poses(numeric_chain(desc), np.asarray(q, float)[None])
+    return [(Rs[0, i], ps[0, i]) for i in range(Rs.shape[1])]

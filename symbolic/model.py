@@ -302,10 +302,8 @@ def load_model(path: str | Path = DEFAULT_ROBOT, *, rebuild: bool = False, compi
     if not rebuild:
         entry = lookup(key)
         if entry is not None:
-            t1 = time.perf_counter()
             model = _open(entry, True, timings)
             model.meta["timings_s"]["warm_load"] = time.perf_counter() - t0
-            del t1
             return model
     from symbolic.build import build_entry
 

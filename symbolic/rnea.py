@@ -18,18 +18,6 @@ from symbolic.description import RobotDescription
 from symbolic.kinematics import numeric_chain
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _dot_j(w: np.ndarray) -> np.ndarray:
-    """Matrix K with ``J w = K @ (XX XY XZ YY YZ ZZ)``."""
-    x, y, z = w
-    return np.array(
-        [[x, y, z, 0, 0, 0], [0, x, 0, y, z, 0], [0, 0, x, 0, y, z]], dtype=float
-    )
-
-
 class NumericChain:
     """Numeric kinematics and inverse dynamics of a description.
 
@@ -44,61 +32,12 @@ class NumericChain:
         self.n = len(self.rows)
         self.gravity = desc.gravity_values()
 
-    def _local(self, i: int, qi: float) -> tuple[np.ndarray, np.ndarray]:
-        a, d, alpha, theta, kind = self.rows[i]
-        th = theta + (qi if kind == "revolute" else 0.0)
-        dd = d + (qi if kind == "prismatic" else 0.0)
-        ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(th), np.sin(th)
-        R = np.array([[ct, -st, 0.0], [ca * st, ca * ct, -sa], [sa * st, sa * ct, ca]])
-        p = np.array([a, -sa * dd, ca * dd])
-        return R, p
-
     def regressor(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Standard inertial regressor ``Y`` with ``tau = Y @ p_std``; shape (n, 10 n).
 
         Gravity is included (as a base acceleration), friction is not.
         """
-        n = self.n
-        ez = np.array([0.0, 0.0, 1.0])
-        w = np.zeros(3)
-        wd = np.zeros(3)
-        vd = -self.gravity.astype(float)  # base acceleration that stands for gravity
-        Rs, ps, own = [], [], []
-        for i in range(n):
-            R, p = self._local(i, q[i])
-            Rt = R.T
-            kind = self.rows[i][4]
-            vd = Rt @ (vd + np.cross(wd, p) + np.cross(w, np.cross(w, p)))
-            w_prev = Rt @ w
-            wd = Rt @ wd
-            if kind == "revolute":
-                w = w_prev + qd[i] * ez
-                wd = wd + qdd[i] * ez + np.cross(w_prev, qd[i] * ez)
-            else:
-                w = w_prev
-                vd = vd + qdd[i] * ez + 2.0 * np.cross(w, qd[i] * ez)
-            # wrench of link i about its origin, in its frame: [f; n] = A @ p_i
-            A = np.zeros((6, 10))
-            Sw, Swd = _skew(w), _skew(wd)
-            A[0:3, 6:9] = Swd + Sw @ Sw
-            A[0:3, 9] = vd
-            A[3:6, 0:6] = _dot_j(wd) + Sw @ _dot_j(w)
-            A[3:6, 6:9] = -_skew(vd)
-            Rs.append(R)
-            ps.append(p)
-            own.append(A)
-        Y = np.zeros((n, 10 * n))
-        # carry every link's wrench regressor down to each joint below it
-        for j in range(n):
-            W = own[j].copy()
-            for i in range(j, -1, -1):
-                kind = self.rows[i][4]
-                Y[i, 10 * j : 10 * j + 10] = W[5] if kind == "revolute" else W[2]
-                if i > 0:
-                    R, p = Rs[i], ps[i]
-                    f = R @ W[0:3]
-                    W = np.vstack([f, R @ W[3:6] + _skew(p) @ f])
-        return Y
+        return regressor_batch(self, np.atleast_2d(q), np.atleast_2d(qd), np.atleast_2d(qdd))[0]
 
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, p_std: np.ndarray) -> np.ndarray:
         """Joint torques for the standard parameter vector ``p_std`` (10 n,), friction excluded."""
@@ -115,7 +54,7 @@ def _skew_b(v: np.ndarray) -> np.ndarray:
 
 
 def _dot_j_b(w: np.ndarray) -> np.ndarray:
-    """Batched :func:`_dot_j`, (K, 3) -> (K, 3, 6)."""
+    """Matrices K with ``J w = K (XX XY XZ YY YZ ZZ)``, batched: (K, 3) -> (K, 3, 6)."""
     K = np.zeros(w.shape[:-1] + (3, 6))
     x, y, z = w[..., 0], w[..., 1], w[..., 2]
     K[..., 0, 0], K[..., 0, 1], K[..., 0, 2] = x, y, z
@@ -125,9 +64,13 @@ def _dot_j_b(w: np.ndarray) -> np.ndarray:
 
 
 def regressor_batch(chain: NumericChain, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray) -> np.ndarray:
-    """:meth:`NumericChain.regressor` at K states at once; shape (K, n, 10 n)."""
+    """Standard inertial regressor at K states at once; shape (K, n, 10 n).
+
+    Per link, the wrench about the frame origin in frame axes is
+    ``[f; n] = A (XX ... M)`` with ``f = M vd + (S(wd) + S(w)^2) MS`` and
+    ``n = J wd + w x J w - S(vd) MS``; gravity enters as the base acceleration.
+    """
     n, K = chain.n, Q.shape[0]
-    mv = lambda M, v: np.einsum("kij,kj->ki", M, v)  # noqa: E731
     mtv = lambda M, v: np.einsum("kji,kj->ki", M, v)  # noqa: E731  (M^T v)
     w = np.zeros((K, 3))
     wd = np.zeros((K, 3))

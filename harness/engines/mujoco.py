@@ -190,13 +190,16 @@ class MujocoEngine:
         return self.data.qacc[self._dadr].copy()
 
     # ------------------------------------------------------------------ queries (scratch data)
-    def _at(self, q: np.ndarray, qd: np.ndarray) -> mujoco.MjData:
+    def _at(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None = None) -> mujoco.MjData:
+        """The scratch data after ``mj_forward`` at ``(q, qd)`` with ``qfrc_applied = tau`` (default 0)."""
         s = self._scratch
         s.qpos[:] = 0.0
         s.qvel[:] = 0.0
         s.qfrc_applied[:] = 0.0
         s.qpos[self._qadr] = as_vector(q, self.n, "q")
         s.qvel[self._dadr] = as_vector(qd, self.n, "qd")
+        if tau is not None:
+            s.qfrc_applied[self._dadr] = as_vector(tau, self.n, "tau")
         mujoco.mj_forward(self.model, s)
         return s
 
@@ -212,17 +215,7 @@ class MujocoEngine:
 
     def forward_acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray | None:
         """``qacc`` of ``mj_forward`` at ``(q, qd)`` with ``qfrc_applied = tau`` (scratch data), (n,)."""
-        s = self._scratch
-        s.qpos[:] = 0.0
-        s.qvel[:] = 0.0
-        s.qfrc_applied[:] = 0.0
-        s.qpos[self._qadr] = as_vector(q, self.n, "q")
-        s.qvel[self._dadr] = as_vector(qd, self.n, "qd")
-        s.qfrc_applied[self._dadr] = as_vector(tau, self.n, "tau")
-        mujoco.mj_forward(self.model, s)
-        out = s.qacc[self._dadr].copy()
-        s.qfrc_applied[:] = 0.0
-        return out
+        return self._at(q, qd, tau).qacc[self._dadr].copy()
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """``M(q)`` from ``mj_fullM``, (n, n)."""
