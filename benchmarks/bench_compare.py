@@ -7,7 +7,11 @@ Prints, with the machine and versions:
   goal for the reference: <= 0.3 s;
 * `xval compare` with defaults, cold (empty cache) and warm, median of N
   fresh processes; goals <= 10 s cold and <= 4 s warm;
-* the MCAP share: `xval compare` with and without `--no-mcap` (goal <= 20 %).
+* the MCAP share: `xval compare` with and without `--no-mcap` (goal <= 20 %);
+* `xval compare` per robot (the pendulum, the planar 2R, the R-P-R chain,
+  the PUMA 560, the 7-DOF arm; each its own or the default scenarios),
+  warm, fresh process, median of N, beside MuJoCo's share of it (MuJoCo's
+  run time over the whole command's).
 
 Run: python benchmarks/bench_compare.py [--runs N]
 """
@@ -32,28 +36,28 @@ from machine import machine_lines  # noqa: E402
 
 def simulators(runs: int) -> dict[str, float]:
     """Median wall time of each simulator's lq run (s)."""
-    from harness.controller import design_lq
-    from harness.scenarios import load_scenarios
+    from harness.bundle import load_bundle
+    from harness.controller import design_for
+    from harness.engines.registry import ENGINES
     from harness.simulate import RunConfig, run_cvodes, run_engine, run_lockstep, run_reference
-    from symbolic.description import load_description
     from symbolic.model import DEFAULT_ROBOT, load_model
 
     model = load_model(DEFAULT_ROBOT)
-    desc = load_description(DEFAULT_ROBOT)
-    A, B = model.linearization()
-    ctrl = design_lq(A, B, model.op, model.actuated, model.key)
-    lq = load_scenarios()["lq"]
+    bundle = load_bundle(DEFAULT_ROBOT)
+    desc = bundle.description
+    ctrl = design_for(model, bundle.controller)
+    lq = bundle.scenario("lq")
     cfg = RunConfig(dt=ctrl.dt, substeps=8)
     jobs = {
         "reference (dopri5, rtol 1e-12)": lambda: run_reference(model, ctrl, lq, cfg),
         "cvodes cross-check (adams, rtol 1e-13)": lambda: run_cvodes(model, ctrl, lq, cfg),
-        "mujoco (euler)": lambda: run_engine("mujoco", desc, model, ctrl, lq, cfg),
-        "mujoco (rk4)": lambda: run_engine("mujoco", desc, model, ctrl, lq, RunConfig(dt=ctrl.dt, substeps=8, integrator="rk4")),
-        "dart": lambda: run_engine("dart", desc, model, ctrl, lq, cfg),
-        "bullet": lambda: run_engine("bullet", desc, model, ctrl, lq, cfg),
-        "lockstep (semi-implicit euler)": lambda: run_lockstep(model, ctrl, lq, cfg, "semi-implicit-euler", name="lockstep-x"),
-        "lockstep (rk4)": lambda: run_lockstep(model, ctrl, lq, cfg, "rk4", name="lockstep-y"),
     }
+    for e in ENGINES:  # every engine with each of its integrators
+        for i in e.integrators:
+            c = RunConfig(dt=ctrl.dt, substeps=8, integrators={e.name: i.name})
+            jobs[f"{e.name} ({i.name})"] = lambda e=e, c=c: run_engine(e.name, desc, model, ctrl, lq, c)
+    jobs["lockstep (semi-implicit euler)"] = lambda: run_lockstep(model, ctrl, lq, cfg, "semi-implicit-euler", name="lockstep-x")
+    jobs["lockstep (rk4)"] = lambda: run_lockstep(model, ctrl, lq, cfg, "rk4", name="lockstep-y")
     out = {}
     for name, job in jobs.items():
         walls = [job().wall_s for _ in range(runs)]
@@ -70,6 +74,29 @@ def compare_process(cache: Path, out: Path, extra: list[str]) -> float:
     if proc.returncode not in (0, 1):
         raise RuntimeError(proc.stderr[-2000:])
     return wall
+
+
+#: Robots of the per-robot timing, in order of size.
+ROBOTS = ("scara_pendulum", "planar_2r", "rpr_tilted", "industrial_6r", "arm7")
+
+
+def per_robot(tmp: Path, runs: int) -> dict[str, tuple[float, float, int]]:
+    """Per robot: (median warm wall of `xval compare`, s; MuJoCo's median share of it; n joints)."""
+    import json
+
+    out = {}
+    for name in ROBOTS:
+        robot = str(ROOT / "symbolic" / "robots" / f"{name}.toml")
+        cache = tmp / f"cache-{name}"
+        compare_process(cache, tmp / f"run-{name}", [robot])  # cold: derive and generate the models
+        walls, shares = [], []
+        for _ in range(runs):
+            w = compare_process(cache, tmp / f"run-{name}", [robot])
+            rep = json.loads((tmp / f"run-{name}" / "report.json").read_text())
+            walls.append(w)
+            shares.append(float(rep["engines"]["mujoco"]["wall_s"]) / w)
+        out[name] = (statistics.median(walls), statistics.median(shares), int(rep["robot"]["n"]))
+    return out
 
 
 def main() -> None:
@@ -99,6 +126,10 @@ def main() -> None:
         print(f"  cold (empty cache)  {c:6.2f} s   goal <= 10 s: {'met' if c <= 10 else 'NOT met'}")
         print(f"  warm                {w:6.2f} s   goal <= 4 s: {'met' if w <= 4 else 'NOT met'}")
         print(f"  warm, --no-mcap     {nm:6.2f} s   MCAP adds {100 * (w - nm) / nm:5.1f} %   goal <= 20 %: {'met' if w - nm <= 0.2 * nm else 'NOT met'}")
+
+        print(f"\nxval compare per robot (its scenarios, every simulator), warm, fresh process, median of {runs}:")
+        for name, (wall, share, n) in per_robot(tmp, runs).items():
+            print(f"  {name:<16} n = {n:2d}  {wall:6.2f} s   MuJoCo's runs {100 * share:5.1f} % of it")
 
 
 if __name__ == "__main__":

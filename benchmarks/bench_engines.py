@@ -29,7 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from harness.check import run_check  # noqa: E402
 from harness.engines.output_capture import capture_fds  # noqa: E402
 from machine import machine_lines  # noqa: E402
-from harness.engines import ENGINES, open_engine  # noqa: E402
+from harness.engines import open_engine  # noqa: E402
+from harness.engines.registry import ENGINES as REGISTRY  # noqa: E402
 from symbolic.description import load_description  # noqa: E402
 from symbolic.errors import EngineUnavailable  # noqa: E402
 from symbolic.model import DEFAULT_ROBOT  # noqa: E402
@@ -37,12 +38,12 @@ from symbolic.model import DEFAULT_ROBOT  # noqa: E402
 TIMESTEP = 0.0084 / 8  # s: the paper's 8.4 ms control period in 8 engine steps
 
 
-def step_cost(name: str, steps: int, runs: int) -> float | None:
+def step_cost(name: str, integrator: str, steps: int, runs: int) -> float | None:
     """Median us per ``apply`` + ``step(1)`` over ``runs`` runs of ``steps`` steps, or None if unavailable."""
     desc = load_description(DEFAULT_ROBOT)
     try:
         with capture_fds():
-            eng = open_engine(name, desc, timestep=TIMESTEP)
+            eng = open_engine(name, desc, timestep=TIMESTEP, integrator=integrator)
     except EngineUnavailable as exc:
         print(f"  {name}: unavailable ({exc.install})")
         return None
@@ -78,16 +79,17 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
     print(f"\nstep cost through the adapter (apply + step(1), Python loop included), h = {TIMESTEP * 1e3:.3f} ms, "
           f"median of {args.runs} x {args.steps} steps:")
-    costs = {name: step_cost(name, args.steps, args.runs) for name in ENGINES}
-    ref = costs.get("mujoco")
-    print(f"  {'engine':8} {'us/step':>9} {'x mujoco':>9}")
-    for name, c in costs.items():
+    # every engine with each of its integrators, interleaved in one run
+    costs = {(e.name, i.name): step_cost(e.name, i.name, args.steps, args.runs) for e in REGISTRY for i in e.integrators}
+    ref = costs.get(("mujoco", "euler"))
+    print(f"  {'engine':10} {'integrator':20} {'us/step':>9} {'x mujoco euler':>15}")
+    for (name, integ), c in costs.items():
         if c is None:
             continue
-        ratio = f"{c / ref:9.2f}" if ref else f"{'-':>9}"
-        print(f"  {name:8} {c:9.2f} {ratio}")
+        ratio = f"{c / ref:15.2f}" if ref else f"{'-':>15}"
+        print(f"  {name:10} {integ:20} {c:9.2f} {ratio}")
 
-    engines = tuple(e for e, c in costs.items() if c is not None)
+    engines = tuple(dict.fromkeys(e for (e, _), c in costs.items() if c is not None))
     print(f"\nrun_check: {args.check_states} states, engines {', '.join(engines)}, median of {args.check_runs} (after a warm-up):")
     run_check(DEFAULT_ROBOT, engines=engines, n_states=args.check_states)  # warm-up: imports, compiled model
     walls, per_engine = [], {e: [] for e in engines}

@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from harness import mcap_log  # noqa: E402
+from harness import mcap_log, mcap_write  # noqa: E402
 from harness.results import RunResult, Trajectory  # noqa: E402
 from symbolic.description import load_description  # noqa: E402
 
@@ -51,9 +51,9 @@ def bench_mcap(n_instants: int = 600, n_sims: int = 8, repeats: int = 5, compres
     """Median wall and CPU time of :func:`harness.mcap_log.write_scenario_mcap`, s, and the file size, bytes."""
     desc = load_description(DESCRIPTION)
     runs = synthetic_runs(desc, n_instants, n_sims)
-    saved = mcap_log.COMPRESSION
+    saved = mcap_write.COMPRESSION
     if compression is not None:
-        mcap_log.COMPRESSION = compression
+        mcap_write.COMPRESSION = compression
     try:
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "bench.mcap"
@@ -67,7 +67,7 @@ def bench_mcap(n_instants: int = 600, n_sims: int = 8, repeats: int = 5, compres
                 cpu.append(time.process_time() - c0)
             s = mcap_log.summarize(path)
     finally:
-        mcap_log.COMPRESSION = saved
+        mcap_write.COMPRESSION = saved
     return {
         "median_s": statistics.median(times),
         "min_s": min(times),

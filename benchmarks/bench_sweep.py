@@ -1,8 +1,9 @@
-"""Benchmark of ``xval sweep``: a 32-cell sweep with --jobs 1 and --jobs 2.
+"""Benchmark of ``xval sweep``: the default grid with --jobs 1 and --jobs 2.
 
-Grid: MuJoCo euler / implicitfast / rk4 and DART x substeps 4, 8, 16, 32 x
-scenarios lq, passive (full durations, lock-step twins on) = 32 cells.
-Prints the machine and versions, the median of 3 wall times per job count
+Grid: what ``xval sweep`` runs by default — every engine of the registry with
+each of its fixed-step integrators x substeps 1..64 (a slow integrator up to
+its ``sweep_max_substeps``) x the robot's scenarios (full durations, lock-step
+twins on).  Prints the machine and versions, the median of 3 wall times per job count
 (the whole ``run_sweep``: references in the parent plus the cells; no files
 written), the parallel efficiency T1 / (2 T2) (goal >= 80 %) and whether the
 sweep takes <= 60 s.
@@ -19,14 +20,15 @@ import statistics
 import time
 from importlib import metadata
 
+from harness.engines.registry import ENGINES
 from harness.sweep import SweepOptions, run_sweep
 
-GRID = dict(engines=("mujoco", "dart"), integrators=("euler", "implicitfast", "rk4"), substeps=(4, 8, 16, 32), scenarios=("lq", "passive"), write=False)
+GRID: dict = {"write": False}
 
 
 def _versions() -> str:
     out = [f"python {platform.python_version()}"]
-    for d in ("mujoco", "dartpy", "pybullet", "casadi", "numpy", "scipy", "dask", "distributed"):
+    for d in (*(e.distribution for e in ENGINES), "casadi", "numpy", "scipy", "dask", "distributed"):
         try:
             out.append(f"{d} {metadata.version(d)}")
         except metadata.PackageNotFoundError:
@@ -40,7 +42,7 @@ def main() -> None:
     args = ap.parse_args()
     print(f"machine: {platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs ({platform.processor() or 'unknown cpu'})")
     print(f"versions: {_versions()}")
-    run_sweep(SweepOptions(jobs=1, **{**GRID, "substeps": (4,), "scenarios": ("passive",)}))  # warm: model cache, imports
+    run_sweep(SweepOptions(jobs=1, substeps=(1,), duration=0.1, write=False))  # warm: model cache, imports, controller design
     res: dict[int, list[tuple[float, float]]] = {}
     n_cells = None
     for jobs in (1, 2):

@@ -2,12 +2,18 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_symbolic.py [--runs 5] [--runs-large N] [--chains 2,4,6,8]
-                                        [--skip-6r] [--timeout 1200]
+    python benchmarks/bench_symbolic.py [--runs 5] [--runs-large N] [--chains 2,4,6,8,10,12]
+                                        [--skip-6r] [--skip-flags] [--timeout 1200]
 
 Every cold figure is measured in a fresh subprocess with its own empty
 ``XVAL_CACHE_DIR`` (the median of ``--runs`` processes; interpreter start-up
-and imports are excluded unless a row says otherwise).  The evaluation figures
+and imports are excluded unless a row says otherwise).  A cold
+``load_model`` is the whole product path: base parameters, Newton–Euler on
+CasADi SX, the CasADi functions, C generation and compilation.  The chains
+of 2-12 joints (``benchmarks/chains.py``) give the fitted growth exponent;
+the flag study compiles the 12-joint chain's C one file at -O0..-O3, split
+per function, and as the product builds it (units in parallel).  Per-call
+and batch figures beside Pinocchio are in ``benchmarks/bench_calls.py``.  The evaluation figures
 (one forward-dynamics call from Python through the compiled code, and one
 ``mj_forward`` of MuJoCo on the committed MJCF of the same robot) are medians of
 ``--runs`` timing loops in one process.
@@ -30,6 +36,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PENDULUM = ROOT / "symbolic" / "robots" / "scara_pendulum.toml"
 INDUSTRIAL = ROOT / "symbolic" / "robots" / "industrial_6r.toml"
+ARM7 = ROOT / "symbolic" / "robots" / "arm7.toml"
 MJCF = ROOT / "mjcf" / "scara_pendulum" / "scara_pendulum.xml"
 
 # --------------------------------------------------------------------------- child tasks
@@ -43,7 +50,8 @@ CHILD = textwrap.dedent(
     if task == "derive":
         from symbolic.description import load_description
         from symbolic.base_parameters import derive_base_parameters
-        from symbolic.dynamics import derive_model
+        from symbolic.sx_dynamics import build_sx_model
+        from symbolic.codegen import build_functions
         out["imports"] = time.perf_counter() - t_start
         t0 = time.perf_counter()
         desc = load_description(path)
@@ -53,19 +61,57 @@ CHILD = textwrap.dedent(
         out.update(description=t1 - t0, base_parameters=t2 - t1, n_base=len(base.parameters),
                    n_base_inertial=base.n_inertial, rank=base.rank, rank_general=base.rank_general)
         print("PARTIAL " + json.dumps(out), flush=True)
-        # derive_model(desc, base) in two timed steps: EoM, then the CasADi
-        # functions, where A and B (eq. 6) are differentiated symbolically
-        from symbolic.codegen import build_functions
-        model = derive_model(desc, base)
+        # the equations of motion as CasADi SX graphs, then the functions,
+        # where C, A and B (eq. 6) are differentiated on the graph
+        sx = build_sx_model(desc, base)
         t3 = time.perf_counter()
         out["eom"] = t3 - t2
         print("PARTIAL " + json.dumps(out), flush=True)
-        build_functions(desc, model)
+        fns, _ = build_functions(desc, sx)
         t4 = time.perf_counter()
-        out.update(total=t4 - t0, linearization=t4 - t3)
+        out.update(total=t4 - t0, linearization=t4 - t3, instructions=sum(f.n_instructions() for f in fns))
+    elif task == "flags":
+        # compile time of one model's C by flag and by splitting (serial, one compiler at a time)
+        import os, subprocess, casadi as ca
+        from symbolic.description import load_description
+        from symbolic.base_parameters import derive_base_parameters
+        from symbolic.sx_dynamics import build_sx_model
+        from symbolic.codegen import build_functions, generate_c
+        from symbolic.compiler import COMMON_FLAGS, compile_units, find_compiler
+        folder = sys.argv[3]
+        desc = load_description(path)
+        fns, specs = build_functions(desc, build_sx_model(desc, derive_base_parameters(desc)))
+        cc = find_compiler()
+        opts = {"with_header": False, "with_export": False, "casadi_real": "double", "casadi_int": "long long int"}
+        compiled = [f for f in fns if f.name() != "xdot"]
+        cg = ca.CodeGenerator("all.c", {**opts, "prefix": "all"})
+        for f in compiled:
+            cg.add(f)
+        open(os.path.join(folder, "all.c"), "w").write(cg.dump())
+        for f in compiled:
+            g = ca.CodeGenerator(f.name() + ".c", {**opts, "prefix": "p" + f.name()})
+            g.add(f)
+            open(os.path.join(folder, "f_" + f.name() + ".c"), "w").write(g.dump())
+        def cc_time(src, level):
+            t = time.perf_counter()
+            subprocess.run([cc, level, *COMMON_FLAGS, "-c", "-o", src + level + ".o", src], check=True, cwd=folder)
+            return time.perf_counter() - t
+        for level in ("-O0", "-O1", "-O2", "-O3"):
+            out["one file " + level] = cc_time(os.path.join(folder, "all.c"), level)
+        per = {f.name(): cc_time(os.path.join(folder, "f_" + f.name() + ".c"), "-O1") for f in compiled}
+        out["per-function files -O1, sum"] = sum(per.values())
+        out["per function -O1"] = per
+        units = generate_c(fns, specs, folder)
+        t = time.perf_counter()
+        _, problem, secs = compile_units(units, cc)
+        out["as built (units in parallel, hot -O1, cold -O0)"] = time.perf_counter() - t
+        out["as built, units"] = secs
     elif task == "compile":
         from symbolic.model import load_model
         out["imports"] = time.perf_counter() - t_start
+        t0 = time.perf_counter()
+        import symbolic.build  # sympy, casadi: imported by a cold load_model, timed apart
+        out["late_imports"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         m = load_model(path)
         out["load_model_cold"] = time.perf_counter() - t0
@@ -92,13 +138,13 @@ CHILD = textwrap.dedent(
 )
 
 
-def run_child(task: str, path: Path, cache: Path, timeout: float = 3600.0) -> dict:
+def run_child(task: str, path: Path, cache: Path, timeout: float = 3600.0, extra: tuple[str, ...] = ()) -> dict:
     env = dict(os.environ)
     env["XVAL_CACHE_DIR"] = str(cache)
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     t0 = time.perf_counter()
     try:
-        proc = subprocess.run([sys.executable, "-c", CHILD, task, str(path)], env=env, capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run([sys.executable, "-c", CHILD, task, str(path), *extra], env=env, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired as exc:
         text = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
         partial = [l for l in text.splitlines() if l.startswith("PARTIAL ")]
@@ -117,41 +163,7 @@ def run_child(task: str, path: Path, cache: Path, timeout: float = 3600.0) -> di
 # --------------------------------------------------------------------------- generated chains
 
 
-def chain_toml(n: int) -> str:
-    """An n-joint revolute chain: alpha alternates 0 and pi/2, a and d nonzero; general inertias."""
-    import numpy as np
-
-    rng = np.random.default_rng(100 + n)
-    lines = [
-        'schema = "xval.robot/1"',
-        "[robot]",
-        f'name = "chain{n}"',
-        "gravity = [0.0, 0.0, -9.81]",
-        f"op = [{', '.join(['0.0'] * 2 * n)}]",
-        f"actuated = {list(range(1, n + 1))}",
-        "[parameters]",
-    ]
-    for k in range(n):
-        lines += [
-            "[[joints]]",
-            f'name = "j{k + 1}"',
-            'type = "revolute"',
-            f"a = {0.1 + 0.05 * k!r}",
-            f"d = {0.05 + 0.02 * k!r}",
-            f'alpha = "{"0" if k % 2 == 0 else "pi/2"}"',
-            "friction = 0.05",
-        ]
-    for k in range(n):
-        p1, p2 = rng.uniform(0.01, 0.05, 2)
-        p3 = rng.uniform(abs(p1 - p2) + 1e-3, p1 + p2 - 1e-3)
-        Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
-        Q = Q * np.sign(np.diag(R))
-        J = Q @ np.diag([p1, p2, p3]) @ Q.T
-        J = (J + J.T) / 2
-        rows = ", ".join("[" + ", ".join(repr(float(J[i, c])) for c in range(3)) + "]" for i in range(3))
-        com = ", ".join(repr(float(c)) for c in rng.uniform(-0.1, 0.1, 3))
-        lines += ["[[links]]", f'name = "b{k + 1}"', f"mass = {float(rng.uniform(0.5, 3.0))!r}", f"com = [{com}]", f"inertia = [{rows}]"]
-    return "\n".join(lines) + "\n"
+from chains import chain_toml  # noqa: E402  (benchmarks/chains.py)
 
 
 # --------------------------------------------------------------------------- evaluation
@@ -276,18 +288,30 @@ def add_derivation(t: "Table", label: str, d: list[dict], timeout: float, extra:
     else:
         t.add(label, col(d, "total"), extra)
     t.add("  of which base parameters", col(d, "base_parameters"))
-    t.add("  of which EoM (M, F, regressors)", col(d, "eom"))
+    t.add("  of which EoM (Newton-Euler on CasADi SX)", col(d, "eom"))
     if not any("timeout" in r for r in d):
-        t.add("  of which CasADi functions incl. A, B (symbolic jacobian)", col(d, "linearization"))
+        t.add("  of which CasADi functions incl. C, A, B (graph derivatives)", col(d, "linearization"))
+
+
+def growth_exponent(ns: list[int], seconds: list[float]) -> float:
+    """Least-squares slope of log(seconds) against log(n)."""
+    import numpy as np
+
+    ok = [(n, t) for n, t in zip(ns, seconds) if t == t and t > 0]
+    if len(ok) < 2:
+        return float("nan")
+    x, y = np.log([n for n, _ in ok]), np.log([t for _, t in ok])
+    return float(np.polyfit(x, y, 1)[0])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--chains", default="2,4,6,8")
+    ap.add_argument("--chains", default="2,4,6,8,10,12")
     ap.add_argument("--skip-6r", action="store_true")
+    ap.add_argument("--skip-flags", action="store_true", help="skip the compile-flag study on the 12-joint chain")
     ap.add_argument("--timeout", type=float, default=1200.0, help="per cold process, s")
-    ap.add_argument("--runs-large", type=int, default=None, help="runs for the PUMA 560 and chains of 6+ joints (default --runs)")
+    ap.add_argument("--runs-large", type=int, default=None, help="runs for the PUMA 560, the 7-joint arm and chains of 6+ joints (default --runs)")
     args = ap.parse_args()
     runs = max(1, args.runs)
     runs_large = max(1, args.runs_large if args.runs_large is not None else runs)
@@ -300,11 +324,12 @@ def main() -> None:
         tmp = Path(tmp_s)
         # ---- the pendulum
         d = cold_series("derive", PENDULUM, runs, tmp, "pendulum", to)
-        add_derivation(t, "pendulum: cold derivation (base + EoM + A,B)", d, to)
+        add_derivation(t, "pendulum: cold derivation (base + EoM + functions)", d, to)
         c = cold_series("compile", PENDULUM, runs, tmp, "pendulum", to)
-        t.add("pendulum: cold load_model (derive + C gen + compile)", col(c, "load_model_cold"))
+        t.add("pendulum: cold load_model (derive + C gen + compile)", col(c, "load_model_cold"), "goal <= 1 s")
         t.add("  of which C generation", col(c, "c_generation"))
         t.add("  of which C compilation", col(c, "c_compilation"))
+        t.add("  cold, incl. imports of sympy and casadi", [r["load_model_cold"] + r["late_imports"] for r in c])
         t.add("pendulum: warm load_model, same process", col(c, "warm_same_process"))
         w = [run_child("warm", PENDULUM, tmp / f"pendulum-compile-{k}") for k in range(runs)]
         t.add("pendulum: warm load_model, new process", col(w, "warm_new_process"))
@@ -319,28 +344,49 @@ def main() -> None:
         if "mujoco_mj_forward" in ev:
             t.add("pendulum: MuJoCo mj_forward, one call", ev["mujoco_mj_forward"], f"(nq={ev['mujoco_nq']})")
             ratio = statistics.median(ev["xval_fd"]) / statistics.median(ev["mujoco_mj_forward"])
-            notes.append(f"one forward-dynamics call: xval / MuJoCo mj_forward time ratio = {ratio:.2f}")
-        # ---- the industrial arm
+            notes.append(f"one forward-dynamics call: xval / MuJoCo mj_forward time ratio = {ratio:.2f} (Pinocchio: benchmarks/bench_calls.py)")
+        # ---- the 7-joint arm and the industrial arm
+        c7 = cold_series("compile", ARM7, runs_large, tmp, "arm7", to)
+        t.add("7-joint arm: cold load_model (derive + C gen + compile)", col(c7, "load_model_cold"), "goal <= 3 s")
+        t.add("  of which derivation", col(c7, "derivation"))
+        t.add("  of which C compilation", col(c7, "c_compilation"))
         if not args.skip_6r:
-            d6 = cold_series("derive", INDUSTRIAL, runs_large, tmp, "6r", to)
-            add_derivation(t, "PUMA 560 (6R): cold derivation (base + EoM + A,B)", d6, to, f"n_base={d6[0].get('n_base')}")
-            notes.append(
-                f"PUMA 560: {d6[0].get('n_base_inertial')} base inertial parameters, rank {d6[0].get('rank')}, "
-                f"general rank {d6[0].get('rank_general')}"
-            )
-            if not any("timeout" in r for r in d6):
-                c6 = cold_series("compile", INDUSTRIAL, runs_large, tmp, "6r", to)
-                t.add("PUMA 560 (6R): cold load_model (+ C gen + compile)", col(c6, "load_model_cold"))
-                t.add("  of which C compilation", col(c6, "c_compilation"))
-        # ---- generated chains
+            c6 = cold_series("compile", INDUSTRIAL, runs_large, tmp, "6r", to)
+            t.add("PUMA 560 (6R): cold load_model (derive + C gen + compile)", col(c6, "load_model_cold"))
+            t.add("  of which derivation", col(c6, "derivation"))
+            t.add("  of which C compilation", col(c6, "c_compilation"))
+        # ---- generated chains: the growth of the cold build
+        ns, cold, deriv = [], [], []
         for n in [int(x) for x in args.chains.split(",") if x.strip()]:
             path = tmp / f"chain{n}.toml"
             path.write_text(chain_toml(n))
-            dn = cold_series("derive", path, runs if n < 6 else runs_large, tmp, f"chain{n}", to)
-            add_derivation(t, f"chain of {n} joints: cold derivation", dn, to, f"n_base={dn[0].get('n_base')}")
+            cn = cold_series("compile", path, runs if n < 6 else runs_large, tmp, f"chain{n}", to)
+            t.add(f"chain of {n} joints: cold load_model", col(cn, "load_model_cold"), "goal <= 10 s" if n == 12 else "")
+            t.add("  of which derivation", col(cn, "derivation"))
+            t.add("  of which C compilation", col(cn, "c_compilation"))
+            ns.append(n)
+            cold.append(statistics.median(col(cn, "load_model_cold")))
+            deriv.append(statistics.median(col(cn, "derivation")))
+        if len(ns) >= 2:
+            notes.append(f"growth over chains of {ns[0]}-{ns[-1]} joints (least-squares slope of log t on log n): "
+                         f"cold load_model ~ n^{growth_exponent(ns, cold):.2f}, derivation ~ n^{growth_exponent(ns, deriv):.2f}")
+        flags = None
+        if not args.skip_flags:
+            folder = tmp / "flags"
+            folder.mkdir()
+            path = tmp / "chain12.toml"
+            path.write_text(chain_toml(12))
+            flags = run_child("flags", path, tmp / "flags-cache", timeout=to, extra=(str(folder),))
     print(t.text())
     for n in notes:
         print("note: " + n)
+    if flags:
+        print("\ncompile time of the 12-joint chain's C (one compiler at a time unless said):")
+        for k, v in flags.items():
+            if isinstance(v, dict):
+                print(f"  {k}: " + ", ".join(f"{name} {sec:.2f} s" for name, sec in v.items()))
+            elif k not in ("imports", "process", "wall_with_interpreter"):
+                print(f"  {k}: {v:.2f} s")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,9 @@ import os
 import platform
 from importlib import metadata
 
-PACKAGES = ("mujoco", "dartpy", "pybullet", "control", "casadi", "mcap", "sympy", "numpy", "scipy", "matplotlib")
+from harness.engines.registry import ENGINES  # noqa: E402  (imports no engine)
+
+PACKAGES = (*(e.distribution for e in ENGINES), "control", "casadi", "mcap", "sympy", "numpy", "scipy", "matplotlib")
 
 
 def cpu_name() -> str:

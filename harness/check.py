@@ -19,160 +19,45 @@ most ``tol``; otherwise its verdict names the terms that are off and the
 bodies (and quantities) the read-back shows to be wrong.
 
 An engine that cannot be imported is reported as unavailable with its install
-command; it fails the check only when ``CI=true`` in the environment.
+command; it fails the check only when ``CI=true`` in the environment.  Each
+engine is loaded and queried in a worker process (:mod:`harness.isolation`):
+one that crashes, aborts or hangs in its native code is reported as
+``failed`` with the reason, and fails the check; the other engines are still
+checked.
 
 ``urdf`` / ``mjcf`` check a user's own model file (joints mapped by name)
 against the description: DART and Bullet load the URDF, MuJoCo the MJCF.  A
 file that an engine cannot load raises :class:`~symbolic.errors.DescriptionError`.
 
-Run as ``python -m harness.check [DESCRIPTION] [--urdf FILE] [--mjcf FILE]``
-(exit 0 when the check passes, 1 when it fails, 2 on bad input).
+The result types and the terminal table are in :mod:`harness.check_result`;
+the command line is ``xval check``.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from harness.engines import ENGINES, open_engine
+from harness.engines.registry import engines_loading
 from harness.engines.output_capture import capture_fds
+from harness.check_result import TERMS, BodyCheck, CheckResult, EngineCheck
+from harness.isolation import EngineFailed, heartbeat, preload_engine, run_isolated
 from symbolic.description import RobotDescription, load_description
 from symbolic.errors import DescriptionError, EngineUnavailable, XvalError
 from symbolic.model import load_model
-from harness.jsonable import to_jsonable
 
-#: Terms compared at every state, in table order.
-TERMS: tuple[str, ...] = ("M", "C qd", "G", "T", "U")
-#: Read-back quantities per body.
-QUANTITIES: tuple[str, ...] = ("mass", "com", "inertia")
 #: Engines that load each model format.
-URDF_ENGINES: tuple[str, ...] = ("dart", "bullet")
-MJCF_ENGINES: tuple[str, ...] = ("mujoco",)
+URDF_ENGINES: tuple[str, ...] = engines_loading("urdf")
+MJCF_ENGINES: tuple[str, ...] = engines_loading("mjcf")
 
 _QUERY_TIMESTEP = 1.0e-3  # s; the static queries do not depend on it
-
-
-@dataclass
-class BodyCheck:
-    """Read-back of one link: relative differences and the values compared.
-
-    ``mass``, ``com``, ``inertia`` are ``max|engine - description|`` divided by
-    the larger magnitude of the two (0 when both are zero).
-    """
-
-    body: str
-    mass: float
-    com: float
-    inertia: float
-    expected: dict[str, Any]
-    got: dict[str, Any]
-
-    def off(self, tol: float) -> list[str]:
-        """The quantities whose difference exceeds ``tol``."""
-        return [k for k in QUANTITIES if not getattr(self, k) <= tol]
-
-
-@dataclass
-class EngineCheck:
-    """The check of one engine.
-
-    Attributes
-    ----------
-    engine : str
-        Engine name.
-    available : bool
-        False when the engine could not be imported (then only ``reason`` and
-        ``install`` are meaningful).
-    ok : bool or None
-        Every figure at most the tolerance; None when unavailable.
-    verdict : str
-        ``"ok"``, ``"off: ..."`` naming the terms and bodies, or ``"unavailable: ..."``.
-    errors : dict
-        Term (:data:`TERMS`) -> maximum relative difference over the states.
-    worst_state : dict
-        Term -> index of the state where that maximum occurs.
-    n_energy_states : int
-        Number of states the energy was compared on (the first ones).
-    bodies : list of BodyCheck
-        Read-back per link, in description order.
-    off_terms : list of str
-        Terms above the tolerance.
-    off_bodies : list of dict
-        ``{"body", "quantity", "rel", "expected", "got"}`` for every read-back above the tolerance.
-    model_path : str
-        The model file the engine loaded.
-    info : dict
-        The adapter's ``info()``.
-    load_output : str
-        What the engine printed while loading (DART's zero-mass notices, Bullet's banner).
-    time_s : float
-        Wall time of this engine's part of the check (loading included), s.
-    """
-
-    engine: str
-    available: bool
-    ok: bool | None
-    verdict: str
-    errors: dict[str, float] = field(default_factory=dict)
-    worst_state: dict[str, int] = field(default_factory=dict)
-    n_energy_states: int = 0
-    bodies: list[BodyCheck] = field(default_factory=list)
-    off_terms: list[str] = field(default_factory=list)
-    off_bodies: list[dict[str, Any]] = field(default_factory=list)
-    model_path: str = ""
-    info: dict[str, Any] = field(default_factory=dict)
-    load_output: str = ""
-    time_s: float = 0.0
-    reason: str = ""
-    install: str = ""
-
-    @property
-    def max_error(self) -> float:
-        """The largest figure (terms and read-back), or nan when unavailable."""
-        if not self.available:
-            return math.nan
-        vals = list(self.errors.values()) + [getattr(b, k) for b in self.bodies for k in QUANTITIES]
-        return max(vals) if vals else 0.0
-
-
-@dataclass
-class CheckResult:
-    """Outcome of :func:`run_check`.
-
-    ``ok`` is True when every available engine passed and no engine is
-    missing on CI (``CI=true``).
-    """
-
-    description: str
-    robot: str
-    n_states: int
-    seed: int
-    tol: float
-    engines: dict[str, EngineCheck]
-    ok: bool
-    ci: bool
-    symbolic_backend: str
-    notes: list[str] = field(default_factory=list)
-    time_s: float = 0.0
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-serializable copy (numpy arrays as lists, inf/nan as null).
-
-        Each engine entry also carries ``summary`` (= its verdict) and ``max_error``.
-        """
-        d = to_jsonable(asdict(self))
-        for name, r in self.engines.items():
-            d["engines"][name]["summary"] = r.verdict
-            d["engines"][name]["max_error"] = to_jsonable(r.max_error)
-        return d
 
 
 # ---------------------------------------------------------------------- helpers
@@ -226,6 +111,35 @@ def _check_engine(
     tol: float,
     n_energy: int,
 ) -> EngineCheck:
+    """One engine's check in a worker process; a crash, abort or hang there is this engine's ``failed`` entry."""
+    t0 = time.perf_counter()
+    preload_engine(name)  # imported once here, inherited by the worker
+    try:
+        return run_isolated(_check_engine_here, name, desc, model_path, Q, QD, ref, tol, n_energy)
+    except EngineFailed as exc:
+        return EngineCheck(
+            engine=name,
+            available=True,
+            ok=False,
+            verdict=f"failed: {exc.reason}",
+            reason=exc.reason,
+            failed=True,
+            model_path=str(model_path) if model_path is not None else "",
+            time_s=time.perf_counter() - t0,
+        )
+
+
+def _check_engine_here(
+    name: str,
+    desc: RobotDescription,
+    model_path: Path | None,
+    Q: np.ndarray,
+    QD: np.ndarray,
+    ref: dict[str, np.ndarray],
+    tol: float,
+    n_energy: int,
+) -> EngineCheck:
+    """:func:`_check_engine` in this process."""
     t0 = time.perf_counter()
     try:
         with capture_fds() as printed:
@@ -260,6 +174,7 @@ def _check_engine(
             G[k] = eng.bias(q, zero)
             if k < n_energy:
                 E[k] = eng.energy(q, QD[k])
+            heartbeat()
         inertials = eng.body_inertials()
         info = eng.info()
     finally:
@@ -272,7 +187,7 @@ def _check_engine(
         # C qd is the difference of two queries: its roundoff scales with the larger of them, not with C qd
         # itself (which nearly vanishes at some states), so it is measured against max(|C qd|, |bias|, |G|).
         "C qd": _rel_rows(F - G, ref["Cqd"], ref["Cqd_scale"]),
-        "G": _rel_rows(G, ref["G"]),
+        "G": _rel_rows(G, ref["G"], ref["G_scale"]),
     }
     scale = np.abs(ref["E"][:n_energy, 0]) + np.abs(ref["E"][:n_energy, 1])
     scale = np.where(scale > 0, scale, 1.0)
@@ -388,9 +303,9 @@ def run_check(
     t0 = time.perf_counter()
     desc_path = Path(desc_path)
     desc = load_description(desc_path)
-    for p in (urdf, mjcf):
+    for p, opt in ((urdf, "--urdf"), (mjcf, "--mjcf")):
         if p is not None and not Path(p).is_file():
-            raise DescriptionError(str(p), "(file)", "an existing model file")
+            raise DescriptionError(str(p), "(file)", f"missing: no such file; give {opt} an existing model file, or leave {opt} out to use the robot's own (generated on demand)")
     if engines is None:
         if urdf is None and mjcf is None:
             engines = ENGINES
@@ -413,6 +328,12 @@ def run_check(
         "Cqd_scale": np.max(np.abs(np.concatenate([F - G, F, G], axis=1)), axis=1),
         "E": model.energies(Q, QD)[:, :2],
     }
+    # A robot whose C qd or G vanishes identically (a rotor about the gravity axis) leaves roundoff
+    # against an exact 0: both are measured against at least the torque that gives the joints
+    # max(1, qd^2) rad/s^2, max|M(q)| * max(1, max|qd|^2), a floor far below any real term.
+    floor = np.abs(ref["M"]).reshape(len(Q), -1).max(axis=1) * np.maximum(1.0, np.abs(QD).max(axis=1) ** 2)
+    ref["Cqd_scale"] = np.maximum(ref["Cqd_scale"], floor)
+    ref["G_scale"] = np.maximum(np.abs(G).max(axis=1), floor)
 
     results: dict[str, EngineCheck] = {}
     notes: list[str] = []
@@ -445,92 +366,3 @@ def run_check(
         notes=notes,
         time_s=time.perf_counter() - t0,
     )
-
-
-def format_table(result: CheckResult) -> str:
-    """A plain-text table of the figures and verdicts, for the terminal."""
-    lines = [
-        f"static check of {result.robot} ({result.description}): {result.n_states} states, seed {result.seed}, "
-        f"tol {result.tol:.0e}, symbolic backend {result.symbolic_backend}",
-        "max over states of max|engine - symbolic| / scale; scale per state: max|M|, max(|C qd|, |bias|, |G|), "
-        "max|G|, |T|+|U|",
-    ]
-    head = ["engine"] + list(TERMS) + ["read-back", "time s", "verdict"]
-    rows: list[list[str]] = []
-    for name, r in result.engines.items():
-        if not r.available:
-            rows.append([name] + ["-"] * (len(TERMS) + 1) + [f"{r.time_s:.2f}", f"unavailable ({r.install})"])
-            continue
-        rb = max((getattr(b, k) for b in r.bodies for k in QUANTITIES), default=0.0)
-        rows.append(
-            [name]
-            + [_fmt(r.errors[t]) for t in TERMS]
-            + [_fmt(rb), f"{r.time_s:.2f}", r.verdict]
-        )
-    widths = [max(len(head[i]), *(len(row[i]) for row in rows)) if rows else len(head[i]) for i in range(len(head))]
-    fmt_row = lambda row: "  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip()  # noqa: E731
-    lines.append(fmt_row(head))
-    lines.append(fmt_row(["-" * w for w in widths]))
-    lines.extend(fmt_row(row) for row in rows)
-    for name, r in result.engines.items():
-        for ob in r.off_bodies:
-            exp, got = ob["expected"], ob["got"]
-            if ob["quantity"] == "mass":
-                detail = f"{got:.6g} kg, description {exp:.6g} kg"
-            elif ob["quantity"] == "com":
-                detail = f"{np.array2string(np.asarray(got), precision=6)} m, description {np.array2string(np.asarray(exp), precision=6)} m"
-            else:
-                d = np.asarray(got) - np.asarray(exp)
-                i, j = np.unravel_index(int(np.argmax(np.abs(d))), d.shape)
-                detail = f"largest at [{i},{j}]: {np.asarray(got)[i, j]:.6g}, description {np.asarray(exp)[i, j]:.6g} kg m^2"
-            lines.append(f"  {name}: body {ob['body']} {ob['quantity']} off by {_fmt(ob['rel'])} ({detail})")
-        if r.available and r.model_path:
-            lines.append(f"  {name}: model {r.model_path}")
-    for note in result.notes:
-        lines.append(f"note: {note}")
-    lines.append(f"check {'passed' if result.ok else 'FAILED'} in {result.time_s:.2f} s")
-    return "\n".join(lines)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m harness.check``: print the table; exit 0 (pass), 1 (fail) or 2 (bad input)."""
-    import argparse
-
-    from symbolic.model import DEFAULT_ROBOT
-
-    ap = argparse.ArgumentParser(prog="python -m harness.check", description=__doc__.split("\n")[0])
-    ap.add_argument("description", nargs="?", default=str(DEFAULT_ROBOT))
-    ap.add_argument("--engines", default=None, help="comma-separated subset of " + ",".join(ENGINES))
-    ap.add_argument("--states", type=int, default=1000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--tol", type=float, default=1e-12)
-    ap.add_argument("--urdf", default=None)
-    ap.add_argument("--mjcf", default=None)
-    ap.add_argument("--json", default=None, help="also write the result as JSON to this file")
-    args = ap.parse_args(argv)
-    try:
-        res = run_check(
-            args.description,
-            engines=args.engines.split(",") if args.engines else None,
-            n_states=args.states,
-            seed=args.seed,
-            tol=args.tol,
-            urdf=args.urdf,
-            mjcf=args.mjcf,
-        )
-    except XvalError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(format_table(res))
-    if args.json:
-        import json
-
-        Path(args.json).write_text(json.dumps(res.to_dict(), indent=1))
-    return 0 if res.ok else 1
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -11,16 +11,56 @@ import json
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from harness.report_schema import Report, ScenarioMetrics, SimulatorEntry
+
 from symbolic.errors import UsageError, XvalError
 
-SIMULATORS = ("reference", "mujoco", "dart", "bullet")
-#: Longest simulated time a run may ask for (s): the run keeps every control instant in memory.
-MAX_DURATION_S = 3600.0
-INTEGRATORS = ("euler", "implicitfast", "rk4")
+from harness.defaults import CHECK_STATES, DEFAULT_SUBSTEPS, MAX_DURATION_S, REPORT_STATIC_STATES, STATIC_TOLERANCE
+from harness.engines.registry import ENGINE_NAMES, ENGINES, engine_spec, engines_loading
+
+#: xval's own simulator (the symbolic model with error control) and every engine.
+SIMULATORS = ("reference", *ENGINE_NAMES)
+#: Every integrator name some engine has.
+INTEGRATORS = tuple(dict.fromkeys(i.name for e in ENGINES for i in e.integrators))
+
+
+def _engine_list(fmt: str | None = None) -> str:
+    """The engines (of one model format), as pages name them: "MuJoCo, DART and Bullet"."""
+    labels = [engine_spec(e).label for e in (engines_loading(fmt) if fmt else ENGINE_NAMES)]  # type: ignore[arg-type]
+    return labels[0] if len(labels) == 1 else ", ".join(labels[:-1]) + " and " + labels[-1]
+
+
+def _integrators(value: str | None, engines: tuple[str, ...]) -> dict[str, str]:
+    """Parse ``--integrator``: ``ENGINE=NAME`` items, or a bare NAME for every chosen engine that has it.
+
+    Raises UsageError naming the engines' integrators when an item matches none.
+    """
+    out: dict[str, str] = {}
+    if not value:
+        return out
+    for item in (v.strip() for v in value.split(",") if v.strip()):
+        if "=" in item:
+            eng, name = (x.strip() for x in item.split("=", 1))
+            if eng not in ENGINE_NAMES:
+                raise UsageError(f"--integrator {item}: unknown engine {eng!r}; choose from {', '.join(ENGINE_NAMES)}")
+            if name not in engine_spec(eng).integrator_names:
+                raise UsageError(f"--integrator {item}: {eng} has no integrator {name!r}; it has {', '.join(engine_spec(eng).integrator_names)}")
+            out[eng] = name
+            continue
+        having = [e for e in engines if item in engine_spec(e).integrator_names]
+        if not having:
+            offers = "; ".join(f"{e}: {', '.join(engine_spec(e).integrator_names)}" for e in engines) or "no engine chosen"
+            raise UsageError(f"--integrator {item}: none of the chosen engines has it ({offers})")
+        for e in having:
+            out.setdefault(e, item)
+    return out
 
 
 def _default_robot() -> Path:
@@ -42,41 +82,29 @@ def _split(value: str, allowed: tuple[str, ...], what: str) -> tuple[str, ...]:
 
 
 def _writable_folder(path: Path) -> Path:
-    """Check that the run folder's parent can be written (exit 2 otherwise)."""
-    parent = path.resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=".xval-write-test-"):
-            pass
-    except OSError as exc:
-        raise UsageError(f"output folder {path} cannot be written ({exc.strerror or exc}); choose another with --out") from None
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"--out {path} is a file; give a folder")
+    """Check before any work that xval may write the run folder, and hold its lock for this command (exit 2 otherwise).
+
+    Refused: ``/``, home, the current or project folder and their parents, a
+    parent that cannot be written, a folder another xval run is writing, and
+    a non-empty folder xval did not write (see harness/run_folder.py).
+    """
+    from harness.run_folder import claim, release
+
+    claim(path)
+    ctx = click.get_current_context(silent=True)
+    if ctx is not None:
+        ctx.call_on_close(lambda: release(path))
     return path
 
 
-class _Progress:
-    """A progress bar on stderr for runs longer than a second."""
-
-    def __init__(self, total: int, enabled: bool) -> None:
-        self.enabled = enabled and total > 0
-        self.bar = click.progressbar(length=total, label="xval", file=sys.stderr, show_pos=True, item_show_func=lambda s: s) if self.enabled else None
-        if self.bar is not None:
-            self.bar.__enter__()
-
-    def __call__(self, msg: str) -> None:
-        if self.bar is not None:
-            self.bar.update(1, msg)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.__exit__(None, None, None)
+#: The ``--quiet`` option of every long-running command.
+_quiet = click.option("--quiet", "-q", is_flag=True, help="No progress line on stderr (it is shown only on a terminal anyway).")
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="xval")
 def cli() -> None:
-    """xval: cross-validate a symbolic robot model against MuJoCo, DART and Bullet.
+    """xval: cross-validate a robot model: a symbolic derivation against MuJoCo, DART, Bullet, Pinocchio and Drake.
 
     \b
     Examples:
@@ -91,7 +119,8 @@ def cli() -> None:
 @click.argument("robot", required=False, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
 @click.option("--rebuild", is_flag=True, help="Ignore the cache and derive again.")
-def derive(robot: Path | None, as_json: bool, rebuild: bool) -> None:
+@_quiet
+def derive(robot: Path | None, as_json: bool, rebuild: bool, quiet: bool = False) -> None:
     """Derive the symbolic model: base parameters, paper check and timings.
 
     \b
@@ -102,10 +131,15 @@ def derive(robot: Path | None, as_json: bool, rebuild: bool) -> None:
     from symbolic.model import load_model
     from symbolic.paper_check import paper_check
 
+    from harness.progress import Progress, wanted
+
     robot = robot or _default_robot()
-    model = load_model(robot, rebuild=rebuild)
-    meta = model.meta
-    checks = paper_check(robot)
+    with Progress("derive", enabled=wanted(quiet)) as progress:
+        progress(f"{robot.name}: deriving or loading the cached model")
+        model = load_model(robot, rebuild=rebuild)
+        meta = model.meta
+        progress("paper check")
+        checks = paper_check(robot)
     t = meta.get("timings_s", {})
     timings = {
         "cache": "hit" if meta["cache_hit"] else "miss",
@@ -129,7 +163,7 @@ def derive(robot: Path | None, as_json: bool, rebuild: bool) -> None:
         "backend": model.backend,
         "fallback_reason": meta.get("fallback_reason", ""),
         "timings_s": timings,
-        "paper_check": [{k: c[k] for k in ("name", "printed", "derived", "agrees", "difference")} for c in checks],
+        "paper_check": [{k: c[k] for k in ("name", "printed", "derived", "agrees", "difference", "finding", "like_for_like")} for c in checks],
     }
     if as_json:
         click.echo(json.dumps(out, indent=1))
@@ -144,12 +178,16 @@ def derive(robot: Path | None, as_json: bool, rebuild: bool) -> None:
     rep = meta["base_model_reproduction"]
     click.echo(f"base-parameter model vs full model: max relative difference {rep['max_rel_error']:.1e} over {rep['states']} random states")
     if checks:
-        click.echo("\npaper check (Table 3 / eq. 7 as printed, against the derivation):")
+        lfl = checks[0]["like_for_like"]
+        on = f" on the like-for-like description {lfl}" if lfl != robot.name else ""
+        click.echo(f"\npaper check (the relations as printed, against the derivation{on}):")
         for c in checks:
             mark = "agrees " if c["agrees"] else "DIFFERS"
             click.echo(f"  {mark} {c['name']:<6} printed {c['printed']}")
             if not c["agrees"]:
                 click.echo(f"          {'':<6} derived {c['derived']}   ({c['difference']})")
+                if c["finding"]:
+                    click.echo(f"          {'':<6} {c['finding']}")
     click.echo(f"\nbackend: {model.backend}" + (f" ({meta['fallback_reason']})" if meta.get("fallback_reason") else ""))
     d = timings
     click.echo(f"cache {d['cache']} ({(d['this_run_s'] or 0) * 1e3:.1f} ms this run); derivation {d['derivation_s']:.2f} s, "
@@ -158,15 +196,17 @@ def derive(robot: Path | None, as_json: bool, rebuild: bool) -> None:
 
 @cli.command()
 @click.argument("robot", required=False, type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--urdf", type=click.Path(dir_okay=False, path_type=Path), help="Check your own URDF (DART and Bullet) against the description.")
-@click.option("--mjcf", type=click.Path(dir_okay=False, path_type=Path), help="Check your own MJCF (MuJoCo) against the description.")
-@click.option("--engines", "engines_opt", default=None, help="Comma-separated engines (mujoco,dart,bullet).")
-@click.option("--states", default=1000, show_default=True, type=click.IntRange(min=1), help="Random states.")
+@click.option("--urdf", type=click.Path(dir_okay=False, path_type=Path), help=f"Check your own URDF ({_engine_list('urdf')}) against the description.")
+@click.option("--mjcf", type=click.Path(dir_okay=False, path_type=Path), help=f"Check your own MJCF ({_engine_list('mjcf')}) against the description.")
+@click.option("--engines", "engines_opt", default=None, help=f"Comma-separated engines ({','.join(ENGINE_NAMES)}; default all).")
+@click.option("--states", default=CHECK_STATES, show_default=True, type=click.IntRange(min=1), help="Random states.")
 @click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--tol", default=1e-12, show_default=True, type=click.FloatRange(min=0.0), help="Relative tolerance.")
+@click.option("--tol", default=STATIC_TOLERANCE, show_default=True, type=click.FloatRange(min=0.0), help="Relative tolerance.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
-@click.option("--linearization/--no-linearization", default=True, show_default=True, help="Also compare the discrete (A, B) at the operating point with MuJoCo's mjd_transitionFD and finite differences of one DART and Bullet step.")
-def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt: str | None, states: int, seed: int, tol: float, as_json: bool, linearization: bool) -> None:
+@click.option("--linearization/--no-linearization", default=True, show_default=True, help="Also compare each engine's discrete (A, B) of one step at the operating point and its holding torque with the symbolic model's (exit 1 beyond the declared tolerance).")
+@click.option("--junit", type=click.Path(path_type=Path), default=None, help="Also write the checks as JUnit XML for CI (one test case per engine and term).")
+@_quiet
+def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt: str | None, states: int, seed: int, tol: float, as_json: bool, linearization: bool, junit: Path | None, quiet: bool = False) -> None:
     """Static cross-check: M(q) and h(q, qd) of every engine against the symbolic model.
 
     \b
@@ -174,15 +214,25 @@ def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt:
       xval check
       xval check --urdf my_copy.urdf --json
     """
-    from harness.check import format_table, run_check
+    from harness.check import run_check
+    from harness.check_result import format_table
 
-    engines = _split(engines_opt, ("mujoco", "dart", "bullet"), "engines") if engines_opt else None
-    res = run_check(robot or _default_robot(), engines=engines, n_states=states, seed=seed, tol=tol, urdf=urdf, mjcf=mjcf)
-    lin = None
-    if linearization and urdf is None and mjcf is None:
-        from harness.linearization_check import format_summary, run_linearization_check
+    from harness.ci_outputs import prepare, publish_check
 
-        lin = run_linearization_check(robot or _default_robot(), engines=[e for e in (engines or ("mujoco", "dart", "bullet")) if res.engines.get(e) is not None and res.engines[e].available])
+    engines = _split(engines_opt, ENGINE_NAMES, "engines") if engines_opt else None
+    from harness.progress import Progress, wanted
+
+    ci = prepare(junit)
+    with_lin = linearization and urdf is None and mjcf is None
+    with Progress("check", total=2 if with_lin else 1, enabled=wanted(quiet)) as progress:
+        progress(f"static M and h on {states} states: {', '.join(engines or ENGINE_NAMES)}")
+        res = run_check(robot or _default_robot(), engines=engines, n_states=states, seed=seed, tol=tol, urdf=urdf, mjcf=mjcf)
+        lin = None
+        if with_lin:
+            from harness.linearization_check import format_summary, linearization_ok, run_linearization_check
+
+            progress("linearization (A, B) and holding torque")
+            lin = run_linearization_check(robot or _default_robot(), engines=[e for e in (engines or ENGINE_NAMES) if res.engines.get(e) is not None and res.engines[e].available])
     if as_json:
         out = res.to_dict()
         if lin is not None:
@@ -192,37 +242,50 @@ def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt:
         click.echo(format_table(res))
         if lin is not None:
             click.echo("\n" + format_summary(lin))
-    sys.exit(0 if res.ok else 1)
+    lin_failed = lin is not None and not linearization_ok(lin)  # a failed engine or one beyond the declared tolerance
+    publish_check(ci, res, lin, res.ok and not lin_failed)
+    sys.exit(0 if res.ok and not lin_failed else 1)
 
 
 @cli.command()
 @click.argument("robot", required=False, type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--engines", "engines_opt", default=",".join(SIMULATORS), show_default=True, help="Comma-separated simulators.")
-@click.option("--scenario", "scenario_opt", default="lq,passive", show_default=True, help="Comma-separated scenarios from harness/scenarios.toml.")
+@click.option("--scenario", "scenario_opt", default=None, help="Comma-separated scenarios of the robot's bundle (default: all of them).")
 @click.option("--duration", type=float, default=None, help="Override every scenario's duration (s, > 0).")
-@click.option("--substeps", type=int, default=8, show_default=True, help="Engine steps per control period (engine step = dt / substeps).")
-@click.option("--integrator", type=click.Choice(INTEGRATORS), default=None, help="MuJoCo's integrator (default: MuJoCo's own, euler).")
+@click.option("--substeps", type=int, default=DEFAULT_SUBSTEPS, show_default=True, help="Engine steps per control period (engine step = dt / substeps).")
+@click.option("--integrator", default=None, help="Integrators: ENGINE=NAME items, or a NAME for every chosen engine that has it (default: each engine's own default). " + "; ".join(f"{e.name}: {', '.join(e.integrator_names)}" for e in ENGINES) + ".")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("reports/latest"), show_default=True, help="Run folder.")
 @click.option("--baseline", type=click.Path(dir_okay=False, path_type=Path), default=None, help="report.json to compare with; exit 1 on a regression.")
 @click.option("--timeout", type=float, default=None, help="Wall-clock budget per simulator run (s).")
 @click.option("--no-mcap", is_flag=True, help="Do not write MCAP logs.")
 @click.option("--mcap-engine-steps", is_flag=True, help="Also log every engine step in the MCAP files.")
-@click.option("--static-states", type=click.IntRange(min=0), default=200, show_default=True, help="States of the static check in the report (0: skip).")
+@click.option("--live", is_flag=True, help="Stream each scenario to Foxglove (WebSocket on 127.0.0.1) as soon as it is done.")
+@click.option("--live-port", type=click.IntRange(0, 65535), default=None, help="Port of --live (default 8765; 0: any free port).")
+@click.option("--static-states", type=click.IntRange(min=0), default=REPORT_STATIC_STATES, show_default=True, help="States of the static check in the report (0: skip).")
 @click.option("--json", "as_json", is_flag=True, help="Print report.json to stdout instead of the summary.")
-def compare(robot, engines_opt, scenario_opt, duration, substeps, integrator, out, baseline, timeout, no_mcap, mcap_engine_steps, static_states, as_json) -> None:
+@click.option("--junit", type=click.Path(path_type=Path), default=None, help="Also write the checks as JUnit XML for CI (one test case per simulator, scenario and check).")
+@click.option("--update-baseline", is_flag=True, help="After an agreeing run, rewrite the baseline (--baseline, default reports/baseline.json) with this run's report.json and print the figures that changed.")
+@_quiet
+def compare(robot, engines_opt, scenario_opt, duration, substeps, integrator, out, baseline, timeout, no_mcap, mcap_engine_steps, static_states, as_json, junit, update_baseline, live=False, live_port=None, quiet=False) -> None:
     """Run the scenarios on every simulator and report their discrepancies.
 
     \b
     Examples:
-      xval compare                                   # defaults: all simulators, lq and passive
-      xval compare --engines reference,mujoco --integrator rk4 --substeps 16
+      xval compare                                   # defaults: all simulators, the robot's scenarios
+      xval compare --engines reference,mujoco,drake --integrator mujoco=rk4,drake=rk2 --substeps 16
       xval compare --baseline reports/baseline.json  # exit 1 if anything regressed
+      xval compare --baseline reports/baseline.json --junit reports/junit.xml
+      xval compare --update-baseline                 # record this run as reports/baseline.json
     """
+    from harness.bundle import check_bundle, load_bundle
     from harness.compare import CompareOptions, run_compare
-    from harness.scenarios import load_scenarios
 
     sims = _split(engines_opt, SIMULATORS, "simulators")
-    scen_names = _split(scenario_opt, tuple(load_scenarios()), "scenarios")
+    robot = robot or _default_robot()
+    bundle = load_bundle(robot)
+    scen_names = _split(scenario_opt, tuple(bundle.scenarios), "scenarios") if scenario_opt else tuple(bundle.scenarios)
+    check_bundle(bundle, scenarios=scen_names)  # op equilibrium, controllability: exit 2 before the out folder is claimed
+    integrators = _integrators(integrator, tuple(s for s in sims if s in ENGINE_NAMES))
     if substeps < 1:
         raise UsageError(f"--substeps must be a positive integer, got {substeps}")
     if duration is not None and not (0 < duration <= MAX_DURATION_S):
@@ -230,54 +293,108 @@ def compare(robot, engines_opt, scenario_opt, duration, substeps, integrator, ou
     if timeout is not None and not (0 < timeout < float("inf")):
         raise UsageError(f"--timeout must be positive, got {timeout}")
     base = None
-    if baseline is not None:
+    if update_baseline:
+        from harness.baseline_update import DEFAULT_BASELINE, check_target
+
+        baseline = baseline or DEFAULT_BASELINE
+        base = check_target(baseline, out)
+    elif baseline is not None:
         from harness.baseline import load_baseline
 
         base = load_baseline(baseline)
+    from harness.ci_outputs import prepare, publish_compare
+
+    ci = prepare(junit, out)
     _writable_folder(out)
-    robot = robot or _default_robot()
     total = len(scen_names) * len(sims) + (1 if static_states else 0)
-    bar = _Progress(total, enabled=not as_json and sys.stderr.isatty())
+    live_hook = _open_live(live, live_port, mcap_engine_steps)
+    from harness.progress import Progress, wanted
+
+    bar = Progress("compare", total, enabled=wanted(quiet))
     try:
         report = run_compare(
-            CompareOptions(robot=robot, simulators=sims, scenarios=scen_names, duration=duration, substeps=substeps, integrator=integrator, out=out, timeout_s=timeout, mcap=not no_mcap, engine_steps=mcap_engine_steps, static_states=static_states, progress=bar)
+            CompareOptions(robot=robot, simulators=sims, scenarios=scen_names, duration=duration, substeps=substeps, integrators=integrators, out=out, timeout_s=timeout, mcap=not no_mcap, engine_steps=mcap_engine_steps, static_states=static_states, progress=bar, on_scenario=live_hook)
         )
+        if live_hook is not None:
+            live_hook.finish()  # the scenarios still being streamed
     finally:
         bar.close()
-    code = 0 if report["agrees"] else 1
+        if live_hook is not None:
+            live_hook.server.stop()
+    code = 0 if report.agrees else 1
     regressions = []
-    if base is not None:
+    baseline_text = ""
+    if update_baseline:  # an explicit update: exit 0 when figures changed, but a disagreeing run is not recorded
+        from harness.baseline import figure_changes, format_changes
+        from harness.baseline_update import write_baseline
+
+        if report.agrees:
+            baseline_text = format_changes(figure_changes(base, report)) if base is not None else f"baseline: {baseline} is new"
+            write_baseline(baseline, (out / "report.json").read_bytes())
+            baseline_text += f"\nbaseline {baseline} updated from {out / 'report.json'}"
+        else:
+            baseline_text = f"baseline {baseline} NOT updated: the run disagrees beyond tolerance; fix the discrepancy first"
+    elif base is not None:
         from harness.baseline import compare_to_baseline, format_regressions
 
         regressions = compare_to_baseline(report, base)
+        baseline_text = format_regressions(regressions)
         if regressions:
             code = 1
+    publish_compare(ci, report, None if update_baseline else base, regressions, baseline_text)
     if as_json:
-        click.echo(json.dumps(report, indent=1))
+        click.echo(report.to_json(), nl=False)
+        if update_baseline:
+            click.echo(baseline_text, err=True)
     else:
         click.echo(summary_table(report))
-        if base is not None:
-            from harness.baseline import format_regressions
-
-            click.echo(format_regressions(regressions))
+        if baseline_text:
+            click.echo(baseline_text)
         click.echo(f"report: {out / 'report.html'}")
     sys.exit(code)
 
 
-def summary_table(report: dict[str, Any]) -> str:
-    """The terminal summary: one line per simulator."""
+def _open_live(live: bool, port: int | None, engine_steps: bool):
+    """The ``--live`` hook of compare (None without ``--live``); exit 2 if the port is taken."""
+    if not live:
+        if port is not None:
+            raise UsageError("--live-port needs --live")
+        return None
+    from harness.live_view import DEFAULT_PORT, open_live
+
+    return open_live(DEFAULT_PORT if port is None else port, engine_steps=engine_steps)
+
+
+def summary_table(report: Report) -> str:
+    """The terminal summary: one line per simulator, each worst figure with the scenario it comes from."""
+
+    def worst(e: SimulatorEntry, figure: Callable[[ScenarioMetrics], float | None]) -> str:
+        vals = [(v, s) for s, m in e.scenarios.items() if (v := figure(m)) is not None]
+        if not vals:
+            return "-"
+        v, s = max(vals, key=lambda p: p[0])
+        return f"{v:.2e} ({s})"  # always the scenario behind the figure
+
     rows = [("simulator", "status", "agrees", "max |q err| rad", "lock-step rad", "energy res J", "wall s")]
-    for name, e in report["engines"].items():
-        fmt = lambda v: "-" if v is None else f"{v:.2e}"  # noqa: E731
-        rows.append((name, e["status"], "yes" if e["verdict"]["agrees"] else "NO", fmt(e["trajectory"]["max_abs_error_rad"]), fmt(e.get("lockstep_gap_rad")), fmt(e["energy"]["balance_residual_max_J"]), f"{e['wall_s']:.2f}"))
+    for name, e in report.engines.items():
+        rows.append((
+            name, e.status, "yes" if e.verdict.agrees else "NO",
+            worst(e, lambda m: m.trajectory.max_abs_error_rad if m.trajectory else None),
+            worst(e, lambda m: m.lockstep_gap_rad),
+            worst(e, lambda m: m.energy.balance_residual_max_J if m.energy else None),
+            f"{e.wall_s:.2f}",
+        ))
     widths = [max(len(str(r[i])) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    verdicts = [f"  {name}: {e['verdict']['summary']}" for name, e in report["engines"].items()]
-    paper = report.get("paper_check", [])
-    differing = [c["name"] for c in paper if not c.get("agrees")]
-    tail = [f"paper check: {len(paper) - len(differing)}/{len(paper)} relations agree" + (f"; differs: {', '.join(differing)}" if differing else "")]
-    tail.append("overall: " + ("all simulators agree" if report["agrees"] else "DISCREPANCY beyond tolerance"))
+    verdicts = [f"  {name}: {e.verdict.summary}" for name, e in report.engines.items()]
+    from harness.report_sections import paper_verdict
+
+    tail = [paper_verdict(report)]
+    generated = sorted({str(e.model_path) for e in report.engines.values() if e.model_source and "generated" in e.model_source and e.model_path})
+    if generated:  # models on demand: say so
+        tail.append("engine models generated from the description into the cache: " + ", ".join(generated))
+    tail.append("overall: " + ("all simulators agree" if report.agrees else "DISCREPANCY beyond tolerance"))
     return "\n".join(lines + [""] + verdicts + tail)
 
 
@@ -291,11 +408,18 @@ def report(run_dir: Path) -> None:
       xval report reports/latest
     """
     from harness.report import render
+    from harness.run_folder import is_xval_run, updating
 
     if not (run_dir / "report.json").is_file():
         raise UsageError(f"{run_dir} holds no report.json; give a folder written by `xval compare`")
-    for p in render(run_dir):
-        click.echo(str(p))
+    if not is_xval_run(run_dir):  # a folder xval did not publish: re-rendered in place, as before
+        for p in render(run_dir):
+            click.echo(str(p))
+        return
+    with updating(run_dir, "report") as work:  # the run and its manifest change as a whole
+        paths = render(work)
+    for p in paths:
+        click.echo(str(run_dir / p.relative_to(work)))
 
 
 @cli.group()
@@ -317,16 +441,18 @@ def log_summary(file: Path) -> None:
     if not file.is_file():
         raise UsageError(f"{file} does not exist")
     s = summarize(file)
+    if not s["is_mcap"]:
+        raise UsageError(f"{file} is not an MCAP file (no MCAP magic bytes at either end); give a .mcap log written by `xval compare`")
     click.echo(format_summary(s))
-    sys.exit(0 if s.get("ok", True) else 1)
+    sys.exit(0 if s["valid"] else 1)
 
 
 @cli.command()
 @click.argument("robot", required=False, type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--engines", "engines_opt", default="mujoco,dart,bullet", show_default=True, help="Comma-separated engines.")
-@click.option("--integrators", "integrators_opt", default=",".join(INTEGRATORS), show_default=True, help="MuJoCo's integrators (DART and Bullet have only semi-implicit Euler).")
-@click.option("--substeps", "substeps_opt", default="1,2,4,8,16,32,64", show_default=True, help="Comma-separated engine steps per control period.")
-@click.option("--scenario", "scenario_opt", default="lq,passive", show_default=True, help="Comma-separated scenarios.")
+@click.option("--engines", "engines_opt", default=",".join(ENGINE_NAMES), show_default=True, help="Comma-separated engines.")
+@click.option("--integrators", "integrators_opt", default=None, help="Comma-separated integrator names to keep (default: every fixed-step integrator of each engine).")
+@click.option("--substeps", "substeps_opt", default=None, help="Comma-separated engine steps per control period (default: 1,2,4,...,64; a slow integrator stops where the registry says).")
+@click.option("--scenario", "scenario_opt", default=None, help="Comma-separated scenarios of the robot's bundle (default: all of them).")
 @click.option("--duration", type=float, default=None, help="Override every scenario's duration (s, > 0).")
 @click.option("--jobs", type=int, default=None, help="Local worker processes (default: the CPU count).")
 @click.option("--scheduler", default=None, help="Dask scheduler address tcp://HOST:PORT instead of the local pool.")
@@ -335,7 +461,9 @@ def log_summary(file: Path) -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="Monte Carlo seed.")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("reports/sweep"), show_default=True, help="Output folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print sweep.json to stdout.")
-def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, duration, jobs, scheduler, perturb, samples, seed, out, as_json) -> None:
+@click.option("--junit", type=click.Path(path_type=Path), default=None, help="Also write the checks as JUnit XML for CI (one test case per fitted order and Monte Carlo sample).")
+@_quiet
+def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, duration, jobs, scheduler, perturb, samples, seed, out, as_json, junit, quiet=False) -> None:
     """Convergence sweep: engines x integrators x step sizes x scenarios, fitted orders, Pareto view.
 
     \b
@@ -345,18 +473,20 @@ def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, durat
       xval sweep --scheduler tcp://127.0.0.1:8786 --perturb 0.05 --samples 4
     Exit 1 when a fitted order is outside its band or the Monte Carlo check disagrees.
     """
-    from harness.scenarios import load_scenarios
+    from harness.bundle import load_bundle
     from harness.sweep import SweepOptions, orders_table, run_sweep
+    from harness.sweep_grid import swept_integrator_names
 
-    engines = _split(engines_opt, ("mujoco", "dart", "bullet"), "engines")
-    integrators = _split(integrators_opt, INTEGRATORS, "integrators")
-    scen_names = _split(scenario_opt, tuple(load_scenarios()), "scenarios")
-    try:
-        subs = tuple(int(v) for v in substeps_opt.split(",") if v.strip())
-    except ValueError:
-        raise UsageError(f"--substeps expects comma-separated positive integers, got {substeps_opt!r}") from None
-    if not subs or any(s < 1 for s in subs) or len(set(subs)) != len(subs):
-        raise UsageError(f"--substeps expects distinct positive integers, got {substeps_opt!r}")
+    engines = _split(engines_opt, ENGINE_NAMES, "engines")
+    integrators = _split(integrators_opt, swept_integrator_names(), "integrators") if integrators_opt is not None else None
+    subs = None  # the default grid (harness.sweep_grid.default_substeps)
+    if substeps_opt is not None:
+        try:
+            subs = tuple(int(v) for v in substeps_opt.split(",") if v.strip())
+        except ValueError:
+            raise UsageError(f"--substeps expects comma-separated positive integers, got {substeps_opt!r}") from None
+        if not subs or any(s < 1 for s in subs) or len(set(subs)) != len(subs):
+            raise UsageError(f"--substeps expects distinct positive integers, got {substeps_opt!r}")
     if duration is not None and not (0 < duration <= MAX_DURATION_S):
         raise UsageError(f"--duration must be a positive number of seconds up to {MAX_DURATION_S:g}, got {duration}")
     if jobs is not None and jobs < 1:
@@ -367,8 +497,19 @@ def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, durat
         raise UsageError(f"--perturb must be in [0, 1), got {perturb}")
     if samples < 0:
         raise UsageError(f"--samples must be >= 0, got {samples}")
+    bundle = load_bundle(robot or _default_robot())
+    scen_names = _split(scenario_opt, tuple(bundle.scenarios), "scenarios") if scenario_opt else None
+    from harness.bundle import check_bundle
+
+    check_bundle(bundle, scenarios=scen_names)  # op equilibrium, controllability: exit 2 before the out folder is claimed
+    from harness.ci_outputs import prepare, publish_sweep
+
+    ci = prepare(junit, out)
     _writable_folder(out)
-    rep = run_sweep(SweepOptions(robot=robot, engines=engines, integrators=integrators, substeps=subs, scenarios=scen_names, duration=duration, jobs=jobs, scheduler=scheduler, perturb=perturb, samples=samples, seed=seed, out=out))
+    from harness.progress import Progress, wanted
+
+    with Progress("sweep", enabled=wanted(quiet)) as progress:
+        rep = run_sweep(SweepOptions(robot=robot, engines=engines, integrators=integrators, substeps=subs, scenarios=scen_names, duration=duration, jobs=jobs, scheduler=scheduler, perturb=perturb, samples=samples, seed=seed, out=out, progress=progress))
     if as_json:
         click.echo((out / "sweep.json").read_text())
     else:
@@ -382,18 +523,21 @@ def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, durat
             w = mc["worst"]
             click.echo(f"monte carlo: {'all agree' if mc['agree'] else 'DISAGREEMENT'}; worst sample {w.get('sample')} max rel error {w.get('max_rel_error')} {w.get('error', '')}")
         click.echo(f"report: {out / 'sweep.html'}")
+    publish_sweep(ci, rep)
     sys.exit(0 if rep["ok"] else 1)
 
 
 @cli.command()
 @click.argument("robot", required=False, type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--engines", "engines_opt", default="mujoco,dart,bullet", show_default=True, help="Comma-separated engines.")
-@click.option("--model", "model_opt", default="both", show_default=True, help="dynamic (eq. 5), energy (eq. 1) or both.")
+@click.option("--engines", "engines_opt", default=",".join(ENGINE_NAMES), show_default=True, help="Comma-separated engines.")
+@click.option("--model", "model_opt", default="both", show_default=True, help="dynamic (joint torques along the run), energy (energy balance over intervals) or both.")
 @click.option("--noise", "noise_opt", default="1e-5,1e-4,1e-3", show_default=True, help="Comma-separated noise levels (q in rad; tau relative to its rms); 0 alone skips the study.")
 @click.option("--duration", type=float, default=10.0, show_default=True, help="Run length (s, > 0).")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("reports/latest"), show_default=True, help="Folder for identification.json and identification.html.")
 @click.option("--json", "as_json", is_flag=True, help="Print identification.json to stdout instead of the summary.")
-def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json) -> None:
+@click.option("--junit", type=click.Path(path_type=Path), default=None, help="Also write the checks as JUnit XML for CI (one test case per engine and model).")
+@_quiet
+def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json, junit, quiet=False) -> None:
     """Identify the base parameters from each engine's data; exit 1 if any misses its declared tolerance.
 
     \b
@@ -403,7 +547,7 @@ def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json) -
     """
     from harness.identify import identify as run_identify
 
-    engines = _split(engines_opt, ("mujoco", "dart", "bullet"), "engines")
+    engines = _split(engines_opt, ENGINE_NAMES, "engines")
     if model_opt not in ("dynamic", "energy", "both"):
         raise UsageError(f"--model must be dynamic, energy or both, got {model_opt!r}")
     try:
@@ -414,8 +558,14 @@ def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json) -
         raise UsageError(f"--noise levels must be finite and >= 0, got {noise_opt!r}")
     if not duration > 0:
         raise UsageError(f"--duration must be positive, got {duration}")
+    from harness.ci_outputs import prepare, publish_identify
+
+    ci = prepare(junit, out)
     _writable_folder(out)
-    res = run_identify(robot or _default_robot(), engines, model_opt, tuple(v for v in noise if v > 0), out, duration=duration)
+    from harness.progress import Progress, wanted
+
+    with Progress("identify", enabled=wanted(quiet)) as progress:
+        res = run_identify(robot or _default_robot(), engines, model_opt, tuple(v for v in noise if v > 0), out, duration=duration, progress=progress)
     if as_json:
         click.echo(json.dumps(res, indent=1, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
     else:
@@ -424,17 +574,53 @@ def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json) -
         for e, r in res["engines"].items():
             for m in ("dynamic", "energy"):
                 if m in r:
-                    nc = res["negative_control"][e][m]
-                    click.echo(f"{e:7s} {m:8s} max error {r[m]['max_abs_error']:.2e} (tol {r[m]['tolerance']:g}) {'ok' if r[m]['within_tolerance'] else 'FAIL'}"
-                               f"  negative control: residual x{nc['without_MXR2']['residual_ratio']:.3g} without MXR2, x{nc['ZZR2_printed']['residual_ratio']:.3g} printed ZZR2")
+                    x, err = r[m], r[m]["max_abs_error"]
+                    controls = ", ".join(f"x{c['residual_ratio']:.3g} {c['label']}" for c in res["negative_control"][e][m]["controls"])
+                    cond = "-" if x["condition_number"] is None else f"{x['condition_number']:.3g}"
+                    click.echo(f"{e:7s} {m:8s} max error {'-' if err is None else f'{err:.2e}'} (tol {x['tolerance']:g}) {'ok' if x['within_tolerance'] else 'FAIL'}"
+                               f"  rank {x['rank']}/{x['columns']}, cond {cond}"
+                               + (f", not identifiable: {', '.join(x['not_identifiable'])}" if x["not_identifiable"] else "")
+                               + (f"; negative controls: residual {controls}" if controls else ""))
         for e, why in res["unavailable"].items():
             click.echo(f"{e:7s} unavailable: {why}")
+        for e, why in res.get("failed", {}).items():
+            click.echo(f"{e:7s} FAILED: {why}")
         click.echo(f"identification: {out / 'identification.json'}")
-    if (out / "report.json").is_file():  # a compare run: add the section to its report
-        from harness.report import render
-
-        render(out)
+    publish_identify(ci, res)
     sys.exit(0 if res["ok"] else 1)
+
+
+@cli.command()
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True, help="WebSocket port on 127.0.0.1 (0: any free port).")
+@click.option("--speed", type=float, default=1.0, show_default=True, help="Simulated seconds per second (0: as fast as possible).")
+@click.option("--once", is_flag=True, help="Exit after one replay instead of serving until Ctrl-C.")
+def view(run_dir: Path, port: int, speed: float, once: bool) -> None:
+    """Replay a run's MCAP logs to Foxglove over its WebSocket protocol.
+
+    Waits for a viewer (Foxglove: Open connection → Foxglove WebSocket), then sends
+    every scenario in turn, on the same topics as the logs.
+
+    \b
+    Examples:
+      xval view reports/latest
+      xval view reports/latest --port 8766 --speed 0.5
+    """
+    from harness.live_view import LiveServer, check_speed, run_streams
+
+    pace = check_speed(speed)
+    streams = list(run_streams(run_dir))
+    with LiveServer(port=port) as server:
+        click.echo(f"serving {run_dir} at {server.url} (Foxglove: Open connection → Foxglove WebSocket); Ctrl-C stops", err=True)
+        try:
+            for st in streams:
+                click.echo(f"{st.scenario}: {st.duration_s:g} s, {len(st.messages)} messages", err=True)
+                server.send(st, pace, wait_s=float("inf"))
+            while not once:
+                server.wait_for_subscriber(0.5)
+            server.drain()
+        except KeyboardInterrupt:
+            click.echo("stopped", err=True)
 
 
 def main(argv: list[str] | None = None) -> None:

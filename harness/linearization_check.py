@@ -1,8 +1,11 @@
 """Discrete linearization at the operating point: symbolic model against each engine's one-step map.
 
-The symbolic side starts from the compiled model's continuous ``(A, B)`` at
-the operating point (``tau = 0``; the upright pendulum is an equilibrium) and
-takes the exact Jacobian of one step of the engine's integrator:
+Both sides linearize about the same point: the operating point ``x_op`` and
+its holding torque ``u_op = F(q_op, qd_op)`` (gravity plus friction at rest,
+:func:`holding_torque`; zero for the upright pendulum), the point the LQ
+controller is designed about.  The symbolic side starts from the compiled
+model's continuous ``(A, B)`` there and takes the exact Jacobian of one step
+of the engine's integrator:
 
 * ``"euler"`` (MuJoCo's default; DART's and Bullet's only scheme), the
   semi-implicit step ``qd' = qd + h qdd``, ``q' = q + h qd'``, whose Jacobian
@@ -30,7 +33,13 @@ Engine side:
   (``reset(x)``, ``apply(tau)``, ``step(1)``, ``state()``), compared with the
   Euler discretization (their integrator).
 
-Reported per engine: ``max|Ad_engine - Ad_symbolic|`` and the same for ``B``.
+Reported per engine: ``max|Ad_engine - Ad_symbolic|`` and the same for ``B``,
+relative to the step's size (``A_rel_to_step``, ``B_rel``), and a verdict
+against :data:`LINEARIZATION_TOLERANCE` (``ok``), which counts in
+``xval check``'s exit code.
+Each engine is loaded and differentiated in a worker process
+(:mod:`harness.isolation`): one that crashes, aborts or hangs there is
+reported with ``failed: true`` and its reason, and the others still run.
 """
 
 from __future__ import annotations
@@ -43,6 +52,8 @@ from typing import Any
 import numpy as np
 
 from harness.engines import ENGINES, open_engine
+from harness.isolation import EngineFailed, heartbeat, preload_engine, run_isolated
+from harness.operating_point import holding_torque
 from symbolic.description import load_description
 from symbolic.errors import EngineUnavailable, UsageError
 from symbolic.model import CompiledModel, load_model
@@ -52,6 +63,16 @@ from harness.jsonable import to_jsonable
 DEFAULT_TIMESTEP = 0.0084 / 8
 #: Symbolic discretizations available, by MuJoCo integrator name.
 DISCRETIZATIONS = ("euler", "rk4")
+#: Declared tolerance of the check, on ``A_rel_to_step`` (max|dAd| / max|Ad - I|)
+#: and ``B_rel`` (max|dBd| / max|Bd|).  Measured at h = 1.05 ms with eps_x = 1e-5,
+#: worst engine, A / B: pendulum 2.0e-10 / 9.8e-13, PUMA 560 7.5e-10 / 2.4e-14,
+#: 7-DOF arm 2.2e-9 / 3.1e-15, planar 2R 6.9e-11 / 7.6e-13, R-P-R tilted
+#: 2.5e-9 / 1.6e-13 (centred-difference truncation and roundoff on a step
+#: whose size is ~1e-3).  Linearizing the engines at zero torque instead of the
+#: holding torque gave ~1 on the PUMA; Drake's RK3 against the Euler map 5e-4.
+#: 1e-6 leaves 400x margin above the worst measured.
+LINEARIZATION_TOLERANCE = 1e-6
+
 
 
 # ---------------------------------------------------------------------- symbolic side
@@ -66,10 +87,11 @@ def discretize_euler(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray
     return Ad, Bd
 
 
-def discretize_rk4(model: CompiledModel, h: float, x0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Exact Jacobian of one classical RK4 step (force held) at ``x0`` (default the operating point), by CasADi AD.
+def discretize_rk4(model: CompiledModel, h: float, x0: np.ndarray | None = None, tau0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Exact Jacobian of one classical RK4 step (force held) at ``(x0, tau0)``, by CasADi AD.
 
-    ``B`` has the actuated columns.
+    ``x0`` defaults to the operating point and ``tau0`` (shape (n,)) to its
+    holding torque (:func:`holding_torque`).  ``B`` has the actuated columns.
     """
     import casadi as ca
 
@@ -78,9 +100,10 @@ def discretize_rk4(model: CompiledModel, h: float, x0: np.ndarray | None = None)
     f = model.casadi_function("xdot")
     x = ca.SX.sym("x", 2 * n)
     u = ca.SX.sym("u", len(act))
-    tau = ca.SX.zeros(n)
+    tau0 = holding_torque(model) if tau0 is None else np.asarray(tau0, dtype=float)
+    tau = ca.SX(ca.DM(tau0))
     for c, j in enumerate(act):
-        tau[j] = u[c]
+        tau[j] = tau0[j] + u[c]
     a = ca.DM(model.a)
     k1 = f(x, tau, a)
     k2 = f(x + (h / 2) * k1, tau, a)
@@ -97,6 +120,7 @@ def symbolic_discrete(model: CompiledModel, h: float, integrator: str) -> tuple[
     """``(Ad, Bd, method)`` of the symbolic model for an integrator of :data:`DISCRETIZATIONS`."""
     if integrator == "euler":
         A, B = model.linearization()
+        B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)  # one actuated joint: a column, not a vector
         return (*discretize_euler(A, B, h), "semi-implicit Euler step Jacobian, closed form from the symbolic continuous (A, B)")
     if integrator == "rk4":
         return (*discretize_rk4(model, h), "RK4 step map of the compiled xdot, Jacobian by CasADi automatic differentiation")
@@ -114,6 +138,7 @@ def _central_differences(
         dx = np.zeros(2 * n)
         dx[i] = eps_x
         Ad[:, i] = (step(x0 + dx, tau0) - step(x0 - dx, tau0)) / (2 * eps_x)
+        heartbeat()
     Bd = np.empty((2 * n, len(act)))
     for c, j in enumerate(act):
         du = np.zeros(n)
@@ -122,10 +147,9 @@ def _central_differences(
     return Ad, Bd
 
 
-def _fd_step(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centred differences of one adapter step: ``reset(x)``, ``apply(tau)``, ``step(1)``, ``state()``."""
+def _fd_step(eng: Any, x0: np.ndarray, tau0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centred differences of one adapter step about ``(x0, tau0)``: ``reset(x)``, ``apply(tau)``, ``step(1)``, ``state()``."""
     n = len(x0) // 2
-    tau0 = np.zeros(n)
 
     def step(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         eng.apply(tau)
@@ -139,7 +163,7 @@ def _fd_step(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: 
     return Ad, Bd
 
 
-def _mujoco(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float) -> dict[str, Any]:
+def _mujoco(eng: Any, x0: np.ndarray, tau0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float) -> dict[str, Any]:
     """MuJoCo: ``mjd_transitionFD`` for A; B (and a second A) by centred differences of ``mj_step`` in ``qfrc_applied``."""
     import mujoco
 
@@ -149,7 +173,7 @@ def _mujoco(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: f
     qadr = eng.qpos_addresses
     if m.nq != m.nv:
         raise UsageError("linearization check: the MJCF has ball or free joints (nq != nv); only hinge/slide joints are supported")
-    eng.apply(np.zeros(n))
+    eng.apply(tau0)  # qfrc_applied: mjd_transitionFD differentiates about the holding torque
     eng.reset(x0[:n], x0[n:])
     rk4 = int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_RK4)
     A_mjd = None
@@ -171,7 +195,6 @@ def _mujoco(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: f
         mujoco.mj_step(m, scratch)
         return np.concatenate([scratch.qpos[qadr], scratch.qvel[dadr]])
 
-    tau0 = np.zeros(n)
     A_hand, Bd = _central_differences(step, x0, tau0, act, eps_x, eps_u)
     if A_mjd is None:
         method_A = (
@@ -194,6 +217,51 @@ def _mujoco(eng: Any, x0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: f
             "actuators' B (w.r.t. ctrl) is not used"
         ),
     }
+
+
+#: The lock-step scheme (engine registry ``twin``) each symbolic discretization is the Jacobian of.
+_TWIN_OF = {"euler": "semi-implicit-euler", "rk4": "rk4"}
+
+
+def _integrator_for(engine: str, scheme: str) -> str | None:
+    """The engine's integrator whose step the symbolic ``scheme`` reproduces (None: the engine's default).
+
+    An error-controlled default (Drake's RK3) has no one-step map to compare
+    with; the registry's fixed-step integrator of the same scheme is used
+    instead (Drake's semi-explicit Euler for ``"euler"``).
+    """
+    from harness.engines.registry import engine_spec
+
+    spec = engine_spec(engine)
+    if engine == "mujoco" and scheme in spec.integrator_names:
+        return scheme
+    if spec.integrator(None).twin == _TWIN_OF[scheme]:
+        return None
+    for i in spec.integrators:
+        if i.twin == _TWIN_OF[scheme]:
+            return i.name
+    return None
+
+
+def _engine_jacobians(
+    name: str, desc: Any, h: float, scheme: str, x0: np.ndarray, tau0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One engine's discrete ``(Ad, Bd)`` with their methods, and its ``info()`` (the job of a worker)."""
+    eng = open_engine(name, desc, timestep=h, integrator=_integrator_for(name, scheme))
+    try:
+        if name == "mujoco":
+            r = _mujoco(eng, x0, tau0, act, eps_x, eps_u)
+        else:
+            Ad, Bd = _fd_step(eng, x0, tau0, act, eps_x, eps_u)
+            r = {
+                "Ad": Ad,
+                "Bd": Bd,
+                "method_A": f"centred differences of one adapter step (reset, apply, step(1), state), eps={eps_x:g}",
+                "method_B": f"centred differences of one adapter step in the applied force, eps={eps_u:g} N m",
+            }
+        return r, eng.info()
+    finally:
+        eng.close()
 
 
 # ---------------------------------------------------------------------- entry point
@@ -243,6 +311,7 @@ def run_linearization_check(
     model = load_model(desc_path)
     h = float(timestep)
     x0 = np.asarray(model.op, dtype=float)
+    tau0 = holding_torque(model)  # the same (x_op, u_op) as the controller and the symbolic (A, B)
     act = list(model.actuated)
     sym: dict[str, dict[str, Any]] = {}
     for scheme in sorted({integrator, "euler"} if any(e != "mujoco" for e in engines) else {integrator}):
@@ -253,25 +322,16 @@ def run_linearization_check(
     for name in engines:
         scheme = integrator if name == "mujoco" else "euler"
         te = time.perf_counter()
+        preload_engine(name)  # imported once here, inherited by the worker
         try:
-            eng = open_engine(name, desc, timestep=h, integrator=scheme if name == "mujoco" else None)
+            got = run_isolated(_engine_jacobians, name, desc, h, scheme, x0, tau0, act, eps_x, eps_u)
         except EngineUnavailable as exc:
             out_engines[name] = {"available": False, "reason": exc.reason, "install": exc.install}
             continue
-        try:
-            if name == "mujoco":
-                r = _mujoco(eng, x0, act, eps_x, eps_u)
-            else:
-                Ad, Bd = _fd_step(eng, x0, act, eps_x, eps_u)
-                r = {
-                    "Ad": Ad,
-                    "Bd": Bd,
-                    "method_A": f"centred differences of one adapter step (reset, apply, step(1), state), eps={eps_x:g}",
-                    "method_B": f"centred differences of one adapter step in the applied force, eps={eps_u:g} N m",
-                }
-            info = eng.info()
-        finally:
-            eng.close()
+        except EngineFailed as exc:
+            out_engines[name] = {"available": True, "failed": True, "reason": exc.reason, "reference": scheme, "time_s": time.perf_counter() - te}
+            continue
+        r, info = got
         ref = sym[scheme]
         r["available"] = True
         r["reference"] = scheme
@@ -282,6 +342,8 @@ def run_linearization_check(
         # Ad is I + O(h): the difference relative to the part a step adds.
         r["A_rel_to_step"] = r["A_max_abs_diff"] / float(np.abs(ref["Ad"] - np.eye(len(x0))).max())
         r["B_rel"] = r["B_max_abs_diff"] / r["B_max_abs"]
+        r["tolerance"] = LINEARIZATION_TOLERANCE
+        r["ok"] = bool(r["A_rel_to_step"] <= LINEARIZATION_TOLERANCE and r["B_rel"] <= LINEARIZATION_TOLERANCE)
         if "A_by_hand" in r:
             r["A_by_hand_max_abs_diff"] = float(np.abs(r["A_by_hand"] - ref["Ad"]).max())
             r["A_mjd_vs_by_hand"] = float(np.abs(r["A_by_hand"] - r["Ad"]).max())
@@ -296,7 +358,9 @@ def run_linearization_check(
         "timestep": h,
         "integrator": integrator,
         "op": x0,
+        "tau_op": tau0,
         "actuated": act,
+        "tolerance": LINEARIZATION_TOLERANCE,
         "eps_x": eps_x,
         "eps_u": eps_u,
         "symbolic": sym,
@@ -306,25 +370,32 @@ def run_linearization_check(
     return to_jsonable(result)
 
 
+def linearization_ok(result: dict[str, Any]) -> bool:
+    """The check's verdict: every engine that ran is within :data:`LINEARIZATION_TOLERANCE`, and none failed.
+
+    An engine that is not installed is not counted here (``xval check``
+    counts it through its static check, a failure with ``CI=true``).
+    """
+    runs = [r for r in result["engines"].values() if r.get("available")]
+    return all(not r.get("failed") and r.get("ok", False) for r in runs)
+
+
 def format_summary(result: dict[str, Any]) -> str:
-    """A few lines: max abs differences of Ad and Bd per engine."""
+    """A few lines: max abs differences of Ad and Bd per engine, relative to the step, and the verdict."""
+    tol = result.get("tolerance", LINEARIZATION_TOLERANCE)
+    tau = ", ".join(f"{v:.4g}" for v in np.asarray(result.get("tau_op", []), dtype=float))
     lines = [
-        f"discrete linearization at the operating point, h = {result['timestep']:.6g} s, MuJoCo integrator {result['integrator']}",
-        f"{'engine':8}  {'reference':9}  {'max|dAd|':>9}  {'max|dBd|':>9}",
+        f"discrete linearization at the operating point and its holding torque u_op = [{tau}], h = {result['timestep']:.6g} s, MuJoCo integrator {result['integrator']}",
+        f"{'engine':9}  {'reference':9}  {'max|dAd|':>9}  {'max|dBd|':>9}  {'A rel':>8}  {'B rel':>8}  verdict (tolerance {tol:g} relative to the step)",
     ]
     for name, r in result["engines"].items():
         if not r.get("available"):
-            lines.append(f"{name:8}  unavailable ({r['install']})")
+            lines.append(f"{name:9}  unavailable ({r['install']})")
             continue
-        lines.append(f"{name:8}  {r['reference']:9}  {r['A_max_abs_diff']:9.1e}  {r['B_max_abs_diff']:9.1e}")
+        if r.get("failed"):
+            lines.append(f"{name:9}  failed: {r['reason']}")
+            continue
+        verdict = "ok" if r.get("ok") else "OFF"
+        lines.append(f"{name:9}  {r['reference']:9}  {r['A_max_abs_diff']:9.1e}  {r['B_max_abs_diff']:9.1e}  {r['A_rel_to_step']:8.1e}  {r['B_rel']:8.1e}  {verdict}")
+    lines.append("linearization " + ("agrees" if linearization_ok(result) else "DISAGREES") + f" within {tol:g}")
     return "\n".join(lines)
-
-
-if __name__ == "__main__":
-    import sys
-
-    from symbolic.model import DEFAULT_ROBOT
-
-    args = sys.argv[1:]
-    print(format_summary(run_linearization_check(args[0] if args else DEFAULT_ROBOT)))
-    print(format_summary(run_linearization_check(args[0] if args else DEFAULT_ROBOT, integrator="rk4", engines=("mujoco",))))

@@ -1,13 +1,17 @@
 """Discrepancy metrics between runs: trajectory, control effort and energy balance.
 
 All functions take plain arrays or :class:`~harness.results.Trajectory`
-objects and return JSON-able dicts (floats, lists), so they can be tested on
-synthetic trajectories with known answers.
+objects; the summaries return JSON-able dicts (floats, lists), the ``*_series``
+functions arrays per control instant, so they can be tested on synthetic
+trajectories with known answers.  The energy balance is computed once, in
+:func:`energy_series`; the report's figures and the MCAP ``/<sim>/energy``
+topic both read it.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -98,16 +102,75 @@ def energy_balance(traj: Trajectory) -> dict:
 
 
 def residual_series(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
-    """Per-interval ``(dH_k - W_k, W_k)``, each of shape (K,), J."""
-    dq = np.diff(traj.q, axis=0)
-    W = np.sum(traj.u[:-1] * dq, axis=1)
-    return np.diff(traj.H) - W, W
+    """Per-interval ``(dH_k - W_k, W_k)``, each of shape (K,), J (:func:`energy_series` without k = 0)."""
+    s = energy_series(traj)
+    return s.residual[1:], s.work[1:]
+
+
+@dataclass(frozen=True)
+class EnergySeries:
+    """The energy balance of eq. (1) at every control instant ``k = 0..K``, J.
+
+    Attributes
+    ----------
+    H : numpy.ndarray, shape (K+1,)
+        Symbolic ``T + U`` on the run's states.
+    work : numpy.ndarray, shape (K+1,)
+        Work supplied over the interval ending at ``t_k``, ``u_k-1 . (q_k - q_k-1)``; 0 at k = 0.
+    dH : numpy.ndarray, shape (K+1,)
+        ``H_k - H_k-1``; 0 at k = 0.
+    residual : numpy.ndarray, shape (K+1,)
+        ``dH - work``; 0 at k = 0.
+    work_total : numpy.ndarray, shape (K+1,)
+        Running sum of ``work``.
+    drift : numpy.ndarray, shape (K+1,)
+        ``H - H_0 - work_total``.
+    engine_T, engine_U, engine_total : numpy.ndarray or None, shape (K+1,)
+        The engine's own kinetic, potential and total energy (None without one).
+    """
+
+    H: np.ndarray
+    work: np.ndarray
+    dH: np.ndarray
+    residual: np.ndarray
+    work_total: np.ndarray
+    drift: np.ndarray
+    engine_T: np.ndarray | None = None
+    engine_U: np.ndarray | None = None
+    engine_total: np.ndarray | None = None
+
+
+def energy_series(traj: Trajectory) -> EnergySeries:
+    """The energy balance at every control instant (the one place it is computed).
+
+    With the torque held over ``[t_k, t_k+1]`` the supplied work is exactly
+    ``u_k . (q_k+1 - q_k)``.  Non-finite samples (a diverged run) propagate as
+    NaN or inf without warnings.
+    """
+    K1 = len(traj.t)
+    q = np.asarray(traj.q, float)[:K1]
+    u = np.asarray(traj.u, float)[:K1]
+    H = np.asarray(traj.H, float)[:K1]
+    work = np.zeros(K1)
+    dH = np.zeros(K1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        if K1 > 1:
+            work[1:] = np.sum(u[:-1] * np.diff(q, axis=0), axis=1)
+            dH[1:] = np.diff(H)
+        residual = dH - work
+        work_total = np.cumsum(work)
+        drift = H - H[0] - work_total if K1 else np.zeros(0)
+        T = U = total = None
+        if traj.engine_energy is not None:
+            ee = np.asarray(traj.engine_energy, float)[:K1]
+            T, U, total = ee[:, 0], ee[:, 1], ee.sum(axis=1)
+    return EnergySeries(H, work, dH, residual, work_total, drift, T, U, total)
 
 
 def model_energy_gap(traj: Trajectory) -> dict:
     """The engine's own energy against the symbolic H on the same states (J)."""
     if traj.engine_energy is None:
         return {"engine_energy": False, "max_abs_J": None}
-    E = traj.engine_energy.sum(axis=1)
-    d = np.abs(E - traj.H)
+    s = energy_series(traj)
+    d = np.abs(s.engine_total - s.H)
     return {"engine_energy": True, "max_abs_J": _f(np.nanmax(d)), "max_rel": _f(np.nanmax(d) / max(np.nanmax(np.abs(traj.H)), 1e-300))}

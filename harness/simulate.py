@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from harness.controller import LQController
+from harness.defaults import DEFAULT_SUBSTEPS
+from harness.isolation import EngineFailed, heartbeat, isolation_enabled, preload_engine, run_isolated
 from harness.results import RunResult, Trajectory
 from harness.scenarios import Scenario
 from symbolic.errors import EngineUnavailable, XvalError
@@ -39,6 +41,18 @@ QD_BOUND = 1.0e4
 #: less than 1e-12 rad on this model (see tests/test_reference.py).
 REF_RTOL = 1.0e-12
 REF_ATOL = 1.0e-14
+#: Engine steps taken in one call between two checks of the ``--timeout``
+#: budget (and two heartbeats), so that a huge ``--substeps`` cannot outrun it.
+STEP_CHUNK = 1000
+
+
+class BudgetExceeded(Exception):
+    """Raised inside an ``advance`` when the run's wall-time budget is spent mid-interval."""
+
+
+def _deadline(timeout_s: float | None) -> float | None:
+    """The ``time.perf_counter()`` at which a run that starts now has spent ``timeout_s``."""
+    return None if timeout_s is None else time.perf_counter() + timeout_s
 
 
 @dataclass(frozen=True)
@@ -51,9 +65,9 @@ class RunConfig:
         Control period, s.
     substeps : int
         Engine steps per control period (engine step = dt / substeps).
-    integrator : str or None
-        Engine integrator where the engine has a choice (MuJoCo: euler,
-        implicitfast, rk4).
+    integrators : mapping of str to str
+        Integrator by engine name (registry names); an engine not named runs
+        its default.
     timeout_s : float or None
         Wall-clock budget per run.
     engine_steps : bool
@@ -61,24 +75,31 @@ class RunConfig:
     """
 
     dt: float
-    substeps: int = 8
-    integrator: str | None = None
+    substeps: int = DEFAULT_SUBSTEPS
+    integrators: Mapping[str, str] = field(default_factory=dict)
     timeout_s: float | None = None
     engine_steps: bool = False
 
 
-def _command_fn(controller: LQController | None, scenario: Scenario, n: int) -> Callable[[np.ndarray], np.ndarray]:
+def _command_fn(controller: LQController | None, scenario: Scenario, model: CompiledModel) -> Callable[[float, np.ndarray], np.ndarray]:
+    """The scenario's law as ``command(t, x)``: zero torque, the LQ law, or computed torque (time-dependent)."""
+    if scenario.controller == "computed-torque":
+        from harness.computed_torque import computed_torque
+
+        if scenario.trajectory is None:
+            raise ValueError(f"scenario {scenario.name}: computed torque needs a trajectory")
+        return computed_torque(model, scenario.trajectory)
     if scenario.controller == "none" or controller is None:
-        zero = np.zeros(n)
-        return lambda x: zero.copy()
-    return controller.command
+        zero = np.zeros(model.n)
+        return lambda t, x: zero.copy()
+    return lambda t, x: controller.command(x)
 
 
 def _closed_loop(
     scenario: Scenario,
     x0: np.ndarray,
     dt: float,
-    command: Callable[[np.ndarray], np.ndarray],
+    command: Callable[[float, np.ndarray], np.ndarray],
     advance: Callable[[float, np.ndarray, np.ndarray], np.ndarray],
     timeout_s: float | None,
 ) -> tuple[Trajectory, str, str, float | None, float]:
@@ -94,12 +115,16 @@ def _closed_loop(
     x = x0.copy()
     k_done = K
     for k in range(K):
-        u = command(x)
+        u = command(float(t[k]), x)
         U[k] = u
         try:
             x = np.asarray(advance(t[k], x, u), dtype=float)
         except XvalError:
             raise
+        except BudgetExceeded:  # the budget ran out inside one control interval
+            status, reason, diverged_at = "failed", f"timeout: exceeded {timeout_s:g} s of wall time", float(t[k])
+            k_done = k
+            break
         except Exception as exc:  # an engine raising mid-run: keep what we have
             status, reason, diverged_at = "failed", f"{type(exc).__name__}: {exc}", float(t[k])
             k_done = k
@@ -114,6 +139,7 @@ def _closed_loop(
             k_done = k + 1
             break
         X[k + 1] = x
+        heartbeat()
         if timeout_s is not None and time.perf_counter() - start > timeout_s:
             status, reason, diverged_at = "failed", f"timeout: exceeded {timeout_s:g} s of wall time", float(t[k + 1])
             k_done = k + 1
@@ -173,7 +199,7 @@ def run_reference(
 
     solver = ode(rhs).set_integrator("dopri5", rtol=rtol, atol=atol, nsteps=1_000_000)
     solver.set_solout(lambda t, y: -1 if pending else 0)
-    command = _command_fn(controller, scenario, n)
+    command = _command_fn(controller, scenario, model)
     evals = [0]
 
     def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -219,7 +245,7 @@ def run_cvodes(model: CompiledModel, controller: LQController | None, scenario: 
     u = ca.MX.sym("u", n)
     a = ca.DM(model.a)
     integ = ca.integrator("ref_cvodes", "cvodes", {"x": x, "p": u, "ode": xdot(x, u, a)}, 0.0, cfg.dt, {"abstol": tol * 1e-2, "reltol": tol, "max_num_steps": 100000, "linear_multistep_method": "adams"})
-    command = _command_fn(controller, scenario, n)
+    command = _command_fn(controller, scenario, model)
 
     def advance(t0: float, xk: np.ndarray, uk: np.ndarray) -> np.ndarray:
         return np.asarray(integ(x0=xk, p=uk)["xf"]).ravel()
@@ -242,21 +268,58 @@ def run_engine(
     cfg: RunConfig,
     *,
     model_path: str | None = None,
+    isolate: bool = True,
 ) -> RunResult:
-    """One physics engine through its adapter, stepping ``substeps`` per control period."""
+    """One physics engine through its adapter, stepping ``substeps`` per control period.
+
+    With ``isolate`` (the default) the engine is loaded and run in a forked
+    worker (:mod:`harness.isolation`): a crash, an abort or a hang in its
+    native code, or a run past ``cfg.timeout_s`` (killed within
+    ``GRACE_S`` of it), comes back as a ``failed`` run with its reason and
+    no trajectory.  ``isolate=False`` runs it in this process.
+    """
+    if not (isolate and isolation_enabled()):
+        return _engine_run(engine_name, desc, model, controller, scenario, cfg, model_path)
+    preload_engine(engine_name)  # imported once here, inherited by every worker
+    try:
+        return run_isolated(_engine_run, engine_name, desc, model, controller, scenario, cfg, model_path, timeout_s=cfg.timeout_s)
+    except EngineFailed as exc:
+        return RunResult(engine_name, scenario.name, "failed", exc.reason, wall_s=exc.failure.wall_s)
+
+
+def _engine_run(
+    engine_name: str,
+    desc,
+    model: CompiledModel,
+    controller: LQController | None,
+    scenario: Scenario,
+    cfg: RunConfig,
+    model_path: str | None,
+) -> RunResult:
+    """:func:`run_engine` in this process."""
     from harness.engines import open_engine
 
     h = cfg.dt / cfg.substeps
     try:
-        engine = open_engine(engine_name, desc, timestep=h, integrator=cfg.integrator, model_path=model_path)
+        engine = open_engine(engine_name, desc, timestep=h, integrator=cfg.integrators.get(engine_name), model_path=model_path)
     except EngineUnavailable as exc:
         return RunResult(engine_name, scenario.name, "unavailable", str(exc))
+    except XvalError:
+        raise
+    except Exception as exc:  # the engine cannot load the model: that engine's failure
+        return RunResult(engine_name, scenario.name, "failed", f"raised {type(exc).__name__} while loading the model: {exc}")
     n = model.n
-    command = _command_fn(controller, scenario, n)
+    command = _command_fn(controller, scenario, model)
     x0 = scenario.x0(model.op)
     engine.reset(x0[:n], x0[n:])
     fine_t: list[float] = []
     fine_x: list[np.ndarray] = []
+    deadline: list[float | None] = [None]
+
+    def check_budget() -> None:
+        heartbeat()
+        if deadline[0] is not None and time.perf_counter() > deadline[0]:
+            raise BudgetExceeded
 
     def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         engine.apply(u)
@@ -266,12 +329,22 @@ def run_engine(
                 q, qd = engine.state()
                 fine_t.append(t0 + (s + 1) * h)
                 fine_x.append(np.concatenate([q, qd]))
+                if (s + 1) % STEP_CHUNK == 0 and s + 1 < cfg.substeps:
+                    check_budget()
             return fine_x[-1]
-        engine.step(cfg.substeps)
+        # in chunks: every adapter's step(n) is n single steps, so this is
+        # the same run, with the budget checked in between
+        left = cfg.substeps
+        while left > STEP_CHUNK:
+            engine.step(STEP_CHUNK)
+            left -= STEP_CHUNK
+            check_budget()
+        engine.step(left)
         q, qd = engine.state()
         return np.concatenate([q, qd])
 
     try:
+        deadline[0] = _deadline(cfg.timeout_s)
         traj, status, reason, t_div, wall = _closed_loop(scenario, x0, cfg.dt, command, advance, cfg.timeout_s)
         info = engine.info()
         if status == "ok" or np.isfinite(traj.x).all():
@@ -287,25 +360,14 @@ def run_engine(
 
 # --------------------------------------------------------------------------- lock-step twins
 
-#: The scheme each engine integrates with, by (engine, integrator).
-ENGINE_SCHEMES: dict[tuple[str, str], str] = {
-    ("mujoco", "euler"): "semi-implicit-euler",
-    # implicitfast treats velocity-dependent *passive and actuator* forces
-    # implicitly and drops the Coriolis derivative; this model has neither
-    # damping nor actuators, so its step equals semi-implicit Euler.
-    ("mujoco", "implicitfast"): "semi-implicit-euler",
-    ("mujoco", "rk4"): "rk4",
-    ("dart", "semi-implicit-euler"): "semi-implicit-euler",
-    ("bullet", "semi-implicit-euler"): "semi-implicit-euler",
-}
-
-
 def scheme_for(engine_info: dict) -> str:
-    """The lock-step scheme matching an engine's ``info()``."""
-    key = (str(engine_info.get("name")), str(engine_info.get("integrator")).lower())
-    if key not in ENGINE_SCHEMES:
-        raise KeyError(f"no lock-step scheme known for {key}")
-    return ENGINE_SCHEMES[key]
+    """The lock-step scheme matching an engine's ``info()`` (from the engine registry); KeyError if none."""
+    from harness.engines.registry import twin_scheme
+
+    scheme = twin_scheme(str(engine_info.get("name")), engine_info.get("integrator"))
+    if scheme is None:
+        raise KeyError(f"no lock-step scheme reproduces {engine_info.get('name')}'s {engine_info.get('integrator')}")
+    return scheme
 
 
 def run_lockstep(
@@ -320,20 +382,35 @@ def run_lockstep(
     """The symbolic model advanced with an engine's own scheme at the engine's step.
 
     ``semi-implicit-euler``: ``qd += h qdd(q, qd, u); q += h qd`` (MuJoCo's
-    Euler, DART's and Bullet's step).  ``rk4``: CasADi's fixed-step ``rk``
+    Euler, DART's and Bullet's step, Drake's semi-explicit Euler and its
+    contact-free discrete plant).  ``rk4``: CasADi's fixed-step ``rk``
     integrator (classical 4-stage Runge–Kutta), ``substeps`` finite elements.
+    ``rk2``: Drake's ``RungeKutta2Integrator``, the explicit trapezoid (Heun)
+    ``x += h/2 (f(x) + f(x + h f(x)))`` with ``f`` the state derivative.
+    ``implicit-euler``: backward Euler ``x1 = x0 + h f(x1)``, by CasADi's
+    ``collocation`` integrator with one Radau point (Radau IIA of degree 1 is
+    backward Euler; its Newton rootfinder solves each step), one finite element
+    per engine step.  ``implicit-euler-half-steps``: the same with two
+    backward-Euler steps of ``h/2`` per engine step, which is what Drake's
+    ``ImplicitEulerIntegrator`` propagates (its default error estimate pairs
+    one step of ``h`` with two of ``h/2`` and keeps the latter).
     """
     n = model.n
     h = cfg.dt / cfg.substeps
-    command = _command_fn(controller, scenario, n)
+    command = _command_fn(controller, scenario, model)
     if scheme == "semi-implicit-euler":
         fd = model.forward_dynamics
+        deadline: list[float | None] = [None]
 
         def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            if deadline[0] is None and cfg.timeout_s is not None:
+                deadline[0] = _deadline(cfg.timeout_s)
             q, qd = x[:n].copy(), x[n:].copy()
-            for _ in range(cfg.substeps):
+            for s in range(cfg.substeps):
                 qd = qd + h * fd(q, qd, u)
                 q = q + h * qd
+                if (s + 1) % STEP_CHUNK == 0 and deadline[0] is not None and time.perf_counter() > deadline[0]:
+                    raise BudgetExceeded  # a huge --substeps must not outrun --timeout
             return np.concatenate([q, qd])
 
     elif scheme == "rk4":
@@ -346,6 +423,41 @@ def run_lockstep(
 
         def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
             return np.asarray(integ(x0=x, p=u)["xf"]).ravel()
+
+    elif scheme == "rk2":
+        f = model.state_derivative
+        rk2_deadline: list[float | None] = [None]
+
+        def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            if rk2_deadline[0] is None and cfg.timeout_s is not None:
+                rk2_deadline[0] = _deadline(cfg.timeout_s)
+            x = x.copy()
+            for s in range(cfg.substeps):
+                k1 = f(x, u)
+                k2 = f(x + h * k1, u)
+                x = x + (h / 2) * (k1 + k2)
+                if (s + 1) % STEP_CHUNK == 0 and rk2_deadline[0] is not None and time.perf_counter() > rk2_deadline[0]:
+                    raise BudgetExceeded  # a huge --substeps must not outrun --timeout
+            return x
+
+    elif scheme in ("implicit-euler", "implicit-euler-half-steps"):
+        import casadi as ca
+
+        per_step = 1 if scheme == "implicit-euler" else 2
+        xdot = model.casadi_function("xdot")
+        xs = ca.MX.sym("x", 2 * n)
+        us = ca.MX.sym("u", n)
+        be = ca.integrator(
+            "twin_" + "".join(ch if ch.isalnum() else "_" for ch in name).replace("__", "_"),
+            "collocation",
+            {"x": xs, "p": us, "ode": xdot(xs, us, ca.DM(model.a))},
+            0.0,
+            cfg.dt,
+            {"collocation_scheme": "radau", "interpolation_order": 1, "number_of_finite_elements": per_step * cfg.substeps},
+        )
+
+        def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            return np.asarray(be(x0=x, p=u)["xf"]).ravel()
 
     else:
         raise ValueError(f"unknown scheme {scheme!r}")

@@ -12,30 +12,28 @@ import numpy as np
 import sympy as sp
 
 from symbolic import __version__
-from symbolic.base_parameters import derive_base_parameters
-from symbolic.codegen import build_functions, compile_shared, find_compiler, generate_c
-from symbolic.description import load_description
-from symbolic.dynamics import derive_model
+from symbolic.base_parameters import BaseParameterSet, derive_base_parameters
+from symbolic.codegen import HOT, build_functions, generate_c, save_function
+from symbolic.compiler import COMMON_FLAGS, compile_units, find_compiler
+from symbolic.description import RobotDescription, load_description
+from symbolic.sx_dynamics import build_sx_model
 
 
-def potential_offset(desc, model, base) -> float:
+def potential_offset(desc: RobotDescription, energy: Any, base: BaseParameterSet) -> float:
     """``U_full - U_base``: the constant the grouping drops from the potential energy, J.
 
     The energy regressor gives H up to a constant; adding this constant makes
     ``energy()`` absolute (zero potential with every mass at the base origin,
-    as in the engines).
+    as in the engines).  ``energy`` is the CasADi function ``(q, qd, a) -> [T, U, H]``.
     """
     from symbolic.kinematics import numeric_chain, numeric_motions
-    import numpy as np
 
     q0 = np.zeros(desc.n)
     g = desc.gravity_values()
     U_full = 0.0
     for i, (R, p, _, _) in enumerate(numeric_motions(numeric_chain(desc), q0, q0)):
         U_full -= desc.link_mass(i) * float(g @ (p + R @ desc.link_com(i)))
-    at = {s: 0 for s in model.jv.q}
-    at.update(dict(zip(model.a, base.values)))
-    U_base = float(model.U.xreplace(at).xreplace(desc.substitution()))
+    U_base = float(np.asarray(energy(q0, q0, base.values)).ravel()[1])
     return U_full - U_base
 
 
@@ -44,8 +42,8 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
 
     Writes ``model.json`` (metadata, expressions, checks, timings), one
     ``<fn>.casadi`` file per function (CasADi's serialized form, used by the
-    fallback evaluator and by CVODES), and with a compiler ``model.c`` and
-    ``model.so``.
+    fallback evaluator and by CVODES), and with a compiler the C sources
+    (:func:`symbolic.codegen.generate_c`) and ``model.so``.
     """
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -55,34 +53,36 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
     base = derive_base_parameters(desc)
     timings["base_parameters"] = time.perf_counter() - t
     t = time.perf_counter()
-    model = derive_model(desc, base)
+    sx = build_sx_model(desc, base)
     timings["equations_of_motion"] = time.perf_counter() - t
     timings["derivation"] = time.perf_counter() - t0
     t = time.perf_counter()
-    functions, specs = build_functions(desc, model)
-    fF = next(f for f in functions if f.name() == "F")
+    functions, specs = build_functions(desc, sx)
+    by_name = {f.name(): f for f in functions}
     n = desc.n
-    tau_op = [float(v) for v in np.asarray(fF(desc.op[:n], desc.op[n:], base.values)).ravel()]
+    tau_op = [float(v) for v in np.asarray(by_name["F"](desc.op[:n], desc.op[n:], base.values)).ravel()]
     for f in functions:
-        f.save(str(folder / f"{f.name()}.casadi"))
+        save_function(f, folder)
     timings["casadi_functions"] = time.perf_counter() - t
     backend = "casadi"
     cc = find_compiler() if compiler is True else (compiler or None)
     fallback_reason = "no C compiler found" if cc is None else ""
+    entry_points, entry_problem, unit_seconds, library_name = "", "", {}, ""
     if cc:
         t = time.perf_counter()
-        src = generate_c(functions, specs, folder)
+        units = generate_c(functions, specs, folder, identity=desc.digest)
         timings["c_generation"] = time.perf_counter() - t
         t = time.perf_counter()
         try:
-            compile_shared(src, cc)
+            library, entry_problem, unit_seconds = compile_units(units, cc)
+            library_name = library.name
             backend = "c"
+            entry_points = "ctypes" if entry_problem else "cpython"
         except RuntimeError as exc:
             fallback_reason = f"compilation failed: {exc}"
         timings["c_compilation"] = time.perf_counter() - t
     if compiler is False or compiler is None:
         fallback_reason = "CasADi evaluator requested"
-    meta_u_offset = potential_offset(desc, model, base)
     meta: dict[str, Any] = {
         "xval_version": __version__,
         "name": desc.name,
@@ -94,8 +94,14 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
         "actuated": list(desc.actuated),
         "op": desc.op.tolist(),
         "backend": backend,
+        "library": library_name,
         "fallback_reason": fallback_reason,
+        # a compiler was wanted and none was found: load_model rebuilds once one appears
+        "built_without_compiler": compiler is True and cc is None,
+        "entry_points": entry_points,
+        "entry_point_problem": entry_problem,
         "compiler": cc or "",
+        "compile_flags": {"hot": ["-O1", *COMMON_FLAGS], "cold": ["-O0", *COMMON_FLAGS], "hot_functions": list(HOT)},
         "platform": platform.platform(),
         "base_parameters": [
             {
@@ -116,9 +122,13 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
         "eliminated": base.eliminated,
         "numeric_groupings": list(base.numeric_groupings),
         "base_model_reproduction": {"max_rel_error": base.reproduction_error, "states": base.n_check_states},
-        "potential_offset_J": meta_u_offset,
+        "potential_offset_J": potential_offset(desc, by_name["energy"], base),
         "tau_op": tau_op,
-        "functions": [{"name": s.name, "inputs": [list(i) for i in s.inputs], "output": list(s.output)} for s in specs],
+        "functions": [
+            {"name": s.name, "label": s.label, "inputs": [list(i) for i in s.inputs], "output": list(s.output)} for s in specs
+        ],
+        "graph_instructions": {f.name(): f.n_instructions() for f in functions},
+        "compile_seconds": unit_seconds,
         "timings_s": timings,
     }
     (folder / "model.json").write_text(json.dumps(meta, indent=1))

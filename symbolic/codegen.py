@@ -1,11 +1,13 @@
-"""Export of the symbolic model to CasADi functions and compiled C.
+"""Export of the model to CasADi functions and the C sources of a cache entry.
 
-The sympy expressions are rebuilt as CasADi ``SX`` graphs (sharing every
-repeated sub-expression), wrapped in :class:`casadi.Function` objects, and
-written to C by CasADi's code generator.  A small C wrapper adds one flat
-entry point per function that loops over a batch of states, so that Python
-calls it through ``ctypes`` for a few microseconds a call (a CasADi
-``Function`` call from Python costs about 75 us).
+The equations of motion arrive as CasADi ``SX`` graphs
+(:mod:`symbolic.sx_dynamics`); here they become :class:`casadi.Function`
+objects (forward and inverse dynamics, M, F, G, the Coriolis matrix, the
+regressors, energies and the linearization), and CasADi's code generator
+writes them to C.  The sources are split into translation units by how hot
+a function is (see :data:`HOT`), plus a kernel table with flat batch entry
+points (for ``ctypes``) and the CPython entry points of
+:mod:`symbolic.extension`; :mod:`symbolic.compiler` compiles and links them.
 
 Geometry and gravity (the D-H constants and ``G``) are fixed at their
 numeric values; the base parameters ``a`` stay an input, so one compiled
@@ -14,18 +16,13 @@ model serves identification and Monte-Carlo studies.
 
 from __future__ import annotations
 
-import os
-import shutil
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
-import sympy as sp
 
 from symbolic.description import RobotDescription
-from symbolic.dynamics import SymbolicModel
+from symbolic.sx_dynamics import SXModel
 
 
 @dataclass(frozen=True)
@@ -47,104 +44,36 @@ class FunctionSpec:
     inputs: tuple[tuple[str, int, bool], ...]
     output: tuple[int, int]
 
-
-class SympyToCasadi:
-    """Translate sympy expressions into CasADi SX, sharing sub-expressions."""
-
-    def __init__(self, env: dict[sp.Symbol, ca.SX]) -> None:
-        self.env = env
-        self.memo: dict[sp.Basic, ca.SX] = {}
-
-    def __call__(self, e: sp.Basic) -> ca.SX:
-        hit = self.memo.get(e)
-        if hit is not None:
-            return hit
-        out = self._build(e)
-        self.memo[e] = out
-        return out
-
-    def _build(self, e: sp.Basic) -> ca.SX:
-        if e.is_Symbol:
-            if e not in self.env:
-                raise KeyError(f"symbol {e} has no value in the generated code")
-            return self.env[e]
-        if e.is_Number or e is sp.pi or e.is_NumberSymbol:
-            return ca.SX(float(e))
-        if e.is_Add:
-            args = [self(a) for a in e.args]
-            acc = args[0]
-            for a in args[1:]:
-                acc = acc + a
-            return acc
-        if e.is_Mul:
-            args = [self(a) for a in e.args]
-            acc = args[0]
-            for a in args[1:]:
-                acc = acc * a
-            return acc
-        if e.is_Pow:
-            base, ex = e.args
-            b = self(base)
-            if ex.is_Integer:
-                k = int(ex)
-                if k == 2:
-                    return b * b
-                if k == -1:
-                    return 1 / b
-                return ca.constpow(b, k)
-            if ex == sp.Rational(1, 2):
-                return ca.sqrt(b)
-            return ca.power(b, self(ex))
-        if isinstance(e, sp.sin):
-            return ca.sin(self(e.args[0]))
-        if isinstance(e, sp.cos):
-            return ca.cos(self(e.args[0]))
-        if isinstance(e, sp.tan):
-            return ca.tan(self(e.args[0]))
-        raise TypeError(f"cannot export {type(e).__name__} ({e}) to CasADi")
-
-    def matrix(self, m: sp.Matrix) -> ca.SX:
-        """A sympy matrix as a dense SX matrix."""
-        rows, cols = m.shape
-        out = ca.SX.zeros(rows, cols)
-        for i in range(rows):
-            for j in range(cols):
-                out[i, j] = self(m[i, j])
-        return out
+    @property
+    def label(self) -> str:
+        """The public method that evaluates it (named in error messages)."""
+        return LABELS.get(self.name, self.name)
 
 
-def build_functions(desc: RobotDescription, model: SymbolicModel) -> tuple[list[ca.Function], list[FunctionSpec]]:
-    """CasADi functions of the model with numeric geometry and symbolic ``a``."""
+def build_functions(desc: RobotDescription, sx: SXModel) -> tuple[list[ca.Function], list[FunctionSpec]]:
+    """CasADi functions of the model with numeric geometry and symbolic ``a``.
+
+    Parameters
+    ----------
+    desc : RobotDescription
+        The robot (operating point and actuated joints).
+    sx : SXModel
+        Its equations of motion as SX graphs (:func:`symbolic.sx_dynamics.build_sx_model`).
+    """
     n = desc.n
-    nb = len(model.a)
+    nb = sx.a.numel()
     na = len(desc.actuated)
-    q = ca.SX.sym("q", n)
-    qd = ca.SX.sym("qd", n)
-    qdd = ca.SX.sym("qdd", n)
+    q, qd, qdd, a = sx.q, sx.qd, sx.qdd, sx.a
     tau = ca.SX.sym("tau", n)
-    a = ca.SX.sym("a", nb)
     x = ca.SX.sym("x", 2 * n)
-    env: dict[sp.Symbol, ca.SX] = {}
-    for i in range(n):
-        env[model.jv.q[i]] = q[i]
-        env[model.jv.qd[i]] = qd[i]
-        env[model.jv.qdd[i]] = qdd[i]
-    for k, s in enumerate(model.a):
-        env[s] = a[k]
-    for name, sym in desc.symbols.items():
-        if sym not in env:
-            env[sym] = ca.SX(desc.values[name])
-    tr = SympyToCasadi(env)
-    M = tr.matrix(model.M)
-    F = tr.matrix(model.F)
-    G = tr.matrix(model.G)
-    T = tr(model.T)
-    U = tr(model.U)
-    phi_d = tr.matrix(model.phi_d)
-    phi_e = tr.matrix(model.phi_e)
-    # eq. (6): symbolic expansion of x' = [qd; M^-1 (tau - F)] about (op, tau_op
-    # = F(op)), where the dM/dq term vanishes; CasADi differentiates F on the
-    # expression graph and M(op) is solved symbolically in the generated code
+    M, F, G = ca.densify(sx.M), ca.densify(sx.F), ca.densify(sx.G)
+    # M is symmetric positive definite: a symbolic LDL^T (CasADi's ``ldl``) takes
+    # about 30 % fewer operations than ``solve``'s symbolic QR and is more accurate
+    # (relative error 4e-14 against 7e-12 for numpy's LU on a 12-joint chain)
+    D, LT, perm = ca.ldl(M)
+    qdd_fd = ca.ldl_solve(tau - F, D, LT, perm)
+    # eq. (6): expansion of x' = [qd; M^-1 (tau - F)] about (op, tau_op = F(op)),
+    # where the dM/dq term vanishes; CasADi differentiates F on the graph
     xs = ca.vertcat(q, qd)
     op = ca.DM(desc.op)
     dF_op = ca.substitute(ca.jacobian(F, xs), xs, op)
@@ -152,55 +81,152 @@ def build_functions(desc: RobotDescription, model: SymbolicModel) -> tuple[list[
     S = ca.DM.zeros(n, na)
     for c, j in enumerate(desc.actuated):
         S[j, c] = 1.0
-    lower = ca.solve(M_op, ca.horzcat(-dF_op, S))
+    D_op, LT_op, p_op = ca.ldl(M_op)
+    lower = ca.ldl_solve(ca.horzcat(-dF_op, S), D_op, LT_op, p_op)
     A = ca.vertcat(ca.horzcat(ca.DM.zeros(n, n), ca.DM.eye(n)), lower[:, : 2 * n])
     B = ca.vertcat(ca.DM.zeros(n, na), lower[:, 2 * n :])
-    qdd_fd = ca.solve(M, tau - F)
-    # Coriolis matrix by Christoffel symbols of the first kind
-    dM = [ca.jacobian(M[:, j], q) for j in range(n)]  # dM[j][i, k] = dM_ij / dq_k
-    C = ca.SX.zeros(n, n)
-    for i in range(n):
-        for j in range(n):
-            acc = 0
-            for k in range(n):
-                acc = acc + 0.5 * (dM[j][i, k] + dM[k][i, j] - dM[k][j, i]) * qd[k]
-            C[i, j] = acc
+    # Coriolis matrix of the Christoffel symbols of M: since the symbols are
+    # symmetric in their last two indices, C = (1/2) d(C qd)/dqd, one Jacobian of
+    # the Newton-Euler velocity torques (8 900 instructions on the 12-joint chain,
+    # against 37 300 for the n^3 partial derivatives of M)
+    C = 0.5 * ca.jacobian(sx.h, qd)
     x_q, x_qd = x[:n], x[n:]
     fd_x = ca.substitute(qdd_fd, ca.vertcat(q, qd), ca.vertcat(x_q, x_qd))
     xdot = ca.vertcat(x_qd, fd_x)
 
-    # every output dense: the flat wrappers and CompiledModel read outputs as
-    # dense column-major blocks, and structural zeros would shift entries
-    M, F, G, C, A, B = (ca.densify(v) for v in (M, F, G, C, A, B))
-    phi_d, phi_e, qdd_fd, xdot = (ca.densify(v) for v in (phi_d, phi_e, qdd_fd, xdot))
+    # every output dense: the entry points read outputs as dense column-major
+    # blocks, and structural zeros would shift entries
+    C, A, B, tau_id = (ca.densify(v) for v in (C, A, B, sx.tau))
+    phi_d, phi_e, qdd_fd, xdot = (ca.densify(v) for v in (sx.phi_d, sx.phi_e, qdd_fd, xdot))
+    energy = ca.densify(ca.vertcat(sx.T, sx.U, sx.T + sx.U))
     opts = {"cse": True}
+    qi, qdi, qddi, ai = ("q", n, True), ("qd", n, True), ("qdd", n, True), ("a", nb, False)
     fns = [
-        (ca.Function("fd", [q, qd, tau, a], [qdd_fd], opts), [("q", n, True), ("qd", n, True), ("tau", n, True), ("a", nb, False)], (n, 1)),
-        (ca.Function("xdot", [x, tau, a], [xdot], opts), [("x", 2 * n, True), ("tau", n, True), ("a", nb, False)], (2 * n, 1)),
-        (ca.Function("M", [q, a], [M], opts), [("q", n, True), ("a", nb, False)], (n, n)),
-        (ca.Function("F", [q, qd, a], [F], opts), [("q", n, True), ("qd", n, True), ("a", nb, False)], (n, 1)),
-        (ca.Function("G", [q, a], [G], opts), [("q", n, True), ("a", nb, False)], (n, 1)),
-        (ca.Function("C", [q, qd, a], [C], opts), [("q", n, True), ("qd", n, True), ("a", nb, False)], (n, n)),
-        (ca.Function("energy", [q, qd, a], [ca.vertcat(T, U, T + U)], opts), [("q", n, True), ("qd", n, True), ("a", nb, False)], (3, 1)),
-        (ca.Function("phi_d", [q, qd, qdd], [phi_d], opts), [("q", n, True), ("qd", n, True), ("qdd", n, True)], (n, nb)),
-        (ca.Function("phi_e", [q, qd], [phi_e], opts), [("q", n, True), ("qd", n, True)], (nb, 1)),
-        (ca.Function("A", [a], [A], opts), [("a", nb, False)], (2 * n, 2 * n)),
-        (ca.Function("B", [a], [B], opts), [("a", nb, False)], (2 * n, na)),
+        (ca.Function("fd", [q, qd, tau, a], [qdd_fd], opts), [qi, qdi, ("tau", n, True), ai], (n, 1)),
+        (ca.Function("xdot", [x, tau, a], [xdot], opts), [("x", 2 * n, True), ("tau", n, True), ai], (2 * n, 1)),
+        (ca.Function("id", [q, qd, qdd, a], [tau_id], opts), [qi, qdi, qddi, ai], (n, 1)),
+        (ca.Function("M", [q, a], [M], opts), [qi, ai], (n, n)),
+        (ca.Function("F", [q, qd, a], [F], opts), [qi, qdi, ai], (n, 1)),
+        (ca.Function("G", [q, a], [G], opts), [qi, ai], (n, 1)),
+        (ca.Function("C", [q, qd, a], [C], opts), [qi, qdi, ai], (n, n)),
+        (ca.Function("energy", [q, qd, a], [energy], opts), [qi, qdi, ai], (3, 1)),
+        (ca.Function("phi_d", [q, qd, qdd], [phi_d], opts), [qi, qdi, qddi], (n, nb)),
+        (ca.Function("phi_e", [q, qd], [phi_e], opts), [qi, qdi], (nb, 1)),
+        (ca.Function("A", [a], [A], opts), [ai], (2 * n, 2 * n)),
+        (ca.Function("B", [a], [B], opts), [ai], (2 * n, na)),
     ]
     return [f for f, _, _ in fns], [FunctionSpec(f.name(), tuple(i), o) for f, i, o in fns]
 
 
+#: Public method named in error messages, per function.
+LABELS = {
+    "fd": "forward_dynamics", "xdot": "state_derivative", "id": "inverse_dynamics", "M": "mass_matrix",
+    "F": "bias", "G": "gravity", "C": "coriolis_matrix", "energy": "energy", "phi_d": "phi_d",
+    "phi_e": "phi_e", "A": "linearization (A)", "B": "linearization (B)",
+}
+#: Functions evaluated per state in loops (simulation, identification, checks): compiled
+#: with optimization.  The rest (the Coriolis matrix, A and B of eq. 6) are called once
+#: or rarely and compiled without it (see :mod:`symbolic.compiler` for the figures).
+HOT = ("fd", "id", "M", "F", "G", "energy", "phi_d", "phi_e")
+COLD = ("C", "A", "B")
+#: ``xdot = [qd; fd(q, qd, tau)]`` is evaluated by calling the compiled ``fd`` (the
+#: same graph, substituted): compiling it again would double the largest function.
+DERIVED = {"xdot": "fd"}
+#: Hot functions are spread over this many translation units so that they compile
+#: in parallel; fixed (not the core count) so that the generated files do not depend
+#: on the machine.
+HOT_UNITS = 2
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One C translation unit of a cache entry.
+
+    Attributes
+    ----------
+    path : Path
+        The source file.
+    level : str
+        Optimization flag (``-O0`` or ``-O1``).
+    python : bool
+        True for the CPython entry points (needs ``Python.h`` and numpy's headers).
+    """
+
+    path: Path
+    level: str
+    python: bool = False
+
+
+def _casadi_unit(functions: list[ca.Function], prefix: str) -> str:
+    """CasADi's C for ``functions``; internal symbols prefixed, nothing exported from the library."""
+    cg = ca.CodeGenerator(
+        f"{prefix}.c",
+        {"with_header": False, "with_export": False, "prefix": prefix, "casadi_real": "double", "casadi_int": "long long int"},
+    )
+    for f in functions:
+        cg.add(f)
+    return cg.dump()
+
+
+def _bins(functions: list[ca.Function], k: int) -> list[list[ca.Function]]:
+    """``functions`` in at most ``k`` groups of similar instruction counts (largest first)."""
+    groups: list[list[ca.Function]] = [[] for _ in range(k)]
+    load = [0] * k
+    for f in sorted(functions, key=lambda f: (-f.n_instructions(), f.name())):
+        i = load.index(min(load))
+        groups[i].append(f)
+        load[i] += f.n_instructions()
+    return [sorted(g, key=lambda f: f.name()) for g in groups if g]
+
+
+_KERNEL = "int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);"
+
+
 def _wrapper_source(functions: list[ca.Function], specs: list[FunctionSpec]) -> str:
-    """C entry points ``xval_<name>(count, in..., out)`` that loop over a batch."""
-    lines = ["", "/* xval flat entry points: one call evaluates `count` points. */"]
+    """Kernel table and flat batch entry points ``xval_<name>(count, in..., out)`` (for ctypes).
+
+    Every kernel has CasADi's signature and writes its output column-major;
+    ``xval_kernel_<name>`` points at it (the CPython entry points use only
+    these prefixed names).
+    """
+    by_name = {f.name(): f for f in functions}
+    lines = [
+        "/* xval kernels and flat entry points (generated by symbolic/codegen.py). */",
+        "#include <string.h>",
+        "typedef double casadi_real;",
+        "typedef long long int casadi_int;",
+        "typedef int (*xval_kernel)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);",
+        '#define XVAL_EXPORT __attribute__((visibility("default")))',
+    ]
+    for name in sorted(n for n in by_name if n not in DERIVED):
+        lines.append(_KERNEL.format(name=name))
+    for name, base in DERIVED.items():
+        f, b = by_name[name], by_name[base]
+        n = b.numel_out()  # fd's output: n accelerations
+        # xdot(x, tau, a) = [qd; fd(q, qd, tau, a)] with x = [q, qd]
+        lines += [
+            f"static int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {{",
+            "  const casadi_real* a2[4];",
+            "  casadi_real* r2[1];",
+            f"  a2[0] = arg[0]; a2[1] = arg[0] + {n}; a2[2] = arg[1]; a2[3] = arg[2];",
+            f"  r2[0] = res[0] + {n};",
+            f"  memcpy(res[0], arg[0] + {n}, {n} * sizeof(casadi_real));",
+            f"  return {base}(a2, r2, iw, w, mem);",
+            "}",
+        ]
+        if f.numel_out() != 2 * n:
+            raise ValueError(f"{name} must return [qd; {base}], {2 * n} values, not {f.numel_out()}")
     for f, spec in zip(functions, specs):
+        lines.append(f"const xval_kernel xval_kernel_{spec.name} = {spec.name};")
+    for f, spec in zip(functions, specs):
+        sz = _work(f, by_name)
         params = ["long count"] + [f"const casadi_real* {nm}" for nm, _, _ in spec.inputs] + ["casadi_real* out"]
         rows, cols = spec.output
-        lines.append(f"CASADI_SYMBOL_EXPORT int xval_{spec.name}({', '.join(params)}) {{")
-        lines.append(f"  const casadi_real* arg[{max(1, f.sz_arg())}];")
-        lines.append(f"  casadi_real* res[{max(1, f.sz_res())}];")
-        lines.append(f"  casadi_int iw[{max(1, f.sz_iw())}];")
-        lines.append(f"  casadi_real w[{max(1, f.sz_w())}];")
+        lines.append(f"XVAL_EXPORT int xval_{spec.name}({', '.join(params)}) {{")
+        lines.append(f"  const casadi_real* arg[{max(1, sz[0])}];")
+        lines.append(f"  casadi_real* res[{max(1, sz[1])}];")
+        lines.append(f"  casadi_int iw[{max(1, sz[2])}];")
+        lines.append(f"  casadi_real w[{max(1, sz[3])}];")
         lines.append("  long k;")
         lines.append("  for (k = 0; k < count; ++k) {")
         for idx, (nm, size, batched) in enumerate(spec.inputs):
@@ -213,45 +239,62 @@ def _wrapper_source(functions: list[ca.Function], specs: list[FunctionSpec]) -> 
     return "\n".join(lines) + "\n"
 
 
-def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: Path) -> Path:
-    """Write ``model.c`` (CasADi's code plus the flat wrappers) into ``folder``."""
-    cg = ca.CodeGenerator("model.c", {"with_header": False, "casadi_real": "double", "casadi_int": "long long int"})
-    for f in functions:
-        cg.add(f)
-    old = os.getcwd()
-    os.chdir(folder)
-    try:
-        cg.generate()
-    finally:
-        os.chdir(old)
-    path = folder / "model.c"
-    with open(path, "a") as fh:
-        fh.write(_wrapper_source(functions, specs))
-    return path
+def _work(f: ca.Function, by_name: dict[str, ca.Function]) -> tuple[int, int, int, int]:
+    """Work sizes ``(arg, res, iw, w)`` of the kernel of ``f`` (a derived kernel: of what it calls)."""
+    g = by_name[DERIVED.get(f.name(), f.name())]
+    return max(f.sz_arg(), g.sz_arg()), max(f.sz_res(), g.sz_res()), g.sz_iw(), g.sz_w()
 
 
-def find_compiler() -> str | None:
-    """The system C compiler (``$CC``, ``cc``, ``gcc`` or ``clang``), or None."""
-    for cand in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if cand and shutil.which(cand):
-            return cand
-    return None
+def work_sizes(functions: list[ca.Function]) -> dict[str, tuple[int, int, int, int]]:
+    """Work sizes ``(arg, res, iw, w)`` of every kernel, by function name."""
+    by_name = {f.name(): f for f in functions}
+    return {f.name(): _work(f, by_name) for f in functions}
 
 
-def compile_shared(source: Path, compiler: str) -> Path:
-    """Compile ``source`` into a shared library next to it.
+def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: Path, identity: str = "") -> list[Unit]:
+    """Write the C sources of a cache entry into ``folder`` and say how to compile each.
+
+    ``hot_<k>.c`` and ``cold.c`` hold CasADi's code (``CodeGenerator.dump()``,
+    a string Python writes: the working directory is never changed and a full
+    disk raises ``OSError``), ``model.c`` the kernel table and the flat batch
+    entry points, ``entry.c`` the CPython entry points
+    (:mod:`symbolic.extension`), which carry ``identity`` (the description's
+    digest) as the module's ``IDENTITY``, checked when the module is loaded.
 
     Raises
     ------
-    RuntimeError
-        With the compiler's message if compilation fails.
+    OSError
+        If ``folder`` cannot be written.
     """
-    out = source.with_suffix(".so")
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp_out = Path(tmp) / out.name
-        cmd = [compiler, "-O1", "-fPIC", "-shared", "-o", str(tmp_out), str(source), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
-        shutil.move(str(tmp_out), out)
+    from symbolic.extension import extension_source
+
+    folder = Path(folder)
+    by_name = {f.name(): f for f in functions}
+    units: list[tuple[str, str, str, bool]] = []
+    hot = [by_name[n] for n in HOT if n in by_name]
+    cold = [by_name[n] for n in COLD if n in by_name]
+    for k, group in enumerate(_bins(hot, HOT_UNITS)):
+        units.append((f"hot_{k}.c", _casadi_unit(group, f"xvh{k}"), "-O1", False))
+    if cold:
+        units.append(("cold.c", _casadi_unit(cold, "xvc"), "-O0", False))
+    units.append(("model.c", _wrapper_source(functions, specs), "-O1", False))
+    units.append(("entry.c", extension_source(specs, work_sizes(functions), identity), "-O1", True))
+    out = []
+    for name, text, level, python in units:
+        path = folder / name
+        with open(path, "w") as fh:
+            fh.write(text)
+        out.append(Unit(path, level, python))
     return out
+
+
+def save_function(f: ca.Function, folder: Path) -> Path:
+    """Write ``<name>.casadi``: ``f.serialize()`` as text, read back by ``Function.deserialize``.
+
+    Python writes the file, so a full or read-only disk raises ``OSError``
+    (``Function.save`` leaves an empty or truncated file and says nothing).
+    """
+    path = Path(folder) / f"{f.name()}.casadi"
+    with open(path, "w") as fh:
+        fh.write(f.serialize())
+    return path

@@ -27,6 +27,7 @@ import json
 import math
 import re
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,7 @@ import numpy as np
 import sympy as sp
 
 from symbolic.errors import DescriptionError
-from symbolic.expressions import ExpressionProblem, identifier_problem, parse_formula
+from symbolic.expressions import ExpressionProblem, double_value, identifier_problem, parse_formula
 
 SCHEMA = "xval.robot/1"
 MAX_JOINTS = 12
@@ -44,7 +45,8 @@ MAX_JOINTS = 12
 HUGE = 1.0e6
 TINY = 1.0e-12
 
-_TOP_KEYS = {"schema", "robot", "parameters", "joints", "links", "zero_pattern", "paper"}
+#: Top-level tables; ``controller`` and ``scenarios`` belong to the harness (the robot's bundle) and are not read here.
+_TOP_KEYS = {"schema", "robot", "parameters", "joints", "links", "zero_pattern", "paper", "controller", "scenarios"}
 _ROBOT_KEYS = {"name", "notes", "gravity", "op", "actuated", "measurements"}
 _JOINT_KEYS = {"name", "type", "a", "d", "alpha", "theta", "friction"}
 _LINK_KEYS = {"name", "mass", "com", "inertia", "notes"}
@@ -259,6 +261,30 @@ class _Reader:
         return value
 
 
+def _check_double(
+    r: _Reader, fieldname: str, text: str, exact: sp.Expr, v: float, dv: float, is_zero: Callable[[], bool]
+) -> None:
+    """Refuse a formula whose value is lost in double precision.
+
+    ``exact`` is sympy's value (arbitrary exponent range), ``v`` its double and
+    ``dv`` the formula evaluated as written in doubles; ``is_zero`` says whether
+    the formula is identically zero once the parameters declared as 0 are 0.
+    A formula that is not zero but becomes 0, inf or NaN in floating point is
+    refused: it is a scale or cancellation error that the engines, computing
+    in doubles, would silently get wrong.
+    """
+    if v == 0.0 and not is_zero():
+        why = f"its value {sp.Float(exact, 4)} underflows to 0" if exact != 0 else "it cancels to 0"
+        raise r.fail(
+            fieldname,
+            f"the formula {text!r} is not identically zero but {why} in double precision; write 0 if zero is meant, or rescale it",
+        )
+    if not math.isfinite(dv):
+        raise r.fail(fieldname, f"the formula {text!r} gives {dv} when evaluated in double precision; rewrite it so no step overflows")
+    if dv == 0.0 and v != 0.0:
+        raise r.fail(fieldname, f"the formula {text!r} underflows to 0 in double precision as written, although its value is {v!r}; rewrite it")
+
+
 def _canonical_digest(data: dict[str, Any]) -> str:
     text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()
@@ -330,10 +356,13 @@ def parse_description(text: str, path: str = "<string>") -> RobotDescription:
             except ExpressionProblem as exc:
                 raise r.fail(fieldname, str(exc)) from None
             try:
-                v = float(sp.sympify(e).xreplace({symbols[k]: sp.Float(values[k]) for k in values}).evalf())
+                exact = sp.sympify(e).xreplace({symbols[k]: sp.Float(values[k]) for k in values}).evalf()
+                v = float(exact)
             except (TypeError, ValueError, ZeroDivisionError, OverflowError):
                 raise r.fail(fieldname, f"the formula {value!r} does not evaluate to a real number") from None
             r.check_finite(v, fieldname)
+            zeros = {symbols[k]: sp.Integer(0) for k in values if values[k] == 0.0}
+            _check_double(r, fieldname, value, exact, v, double_value(value, values), lambda: sp.expand(e.xreplace(zeros)) == 0)
             return e
         v = r.number(value, fieldname)
         return sp.nsimplify(v, rational=True) if v != int(v) else sp.Integer(int(v))

@@ -1,4 +1,9 @@
-"""Energies, equations of motion and regressors, written in base parameters.
+"""Energies, equations of motion and regressors, written in base parameters, as sympy formulas.
+
+These are the formulas to read and to check against (the tests compare the
+compiled model with them); the compiled model itself is built by the same
+Newton–Euler pass run directly on CasADi graphs (:mod:`symbolic.sx_dynamics`),
+which does not swell with the number of joints.
 
 The dynamic regressor comes from a symbolic recursive Newton–Euler pass
 (Khalil and Dombre): the wrench of link ``j`` about its origin is linear in

@@ -61,5 +61,22 @@ class CacheError(XvalError):
     """A cache entry is corrupt; callers rebuild it."""
 
 
+class CacheUnwritable(XvalError):
+    """The cache folder cannot be created or written (full disk, read-only, a file in the way).
+
+    Parameters
+    ----------
+    folder : Path or str
+        The cache folder.
+    exc : OSError
+        What the operating system said.
+    """
+
+    def __init__(self, folder: object, exc: OSError) -> None:
+        self.folder = str(folder)
+        self.reason = exc.strerror or str(exc)
+        super().__init__(f"cache folder {self.folder} cannot be written ({self.reason}); set XVAL_CACHE_DIR to a writable folder")
+
+
 class UsageError(XvalError):
     """A command-line argument is invalid."""

@@ -12,8 +12,9 @@ All functions take and return float64 numpy arrays.  ``q`` in rad (m),
 
 from __future__ import annotations
 
-import ctypes
 import json
+import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,16 +23,21 @@ from typing import Any
 import numpy as np
 
 from symbolic import __version__
-from symbolic.cache import CacheEntry, cache_root, description_key, lookup, store
+from symbolic.cache import CacheEntry, cache_root, key_material, key_of, lookup, store
 
 ROBOTS = Path(__file__).resolve().parent / "robots"
 DEFAULT_ROBOT = ROBOTS / "scara_pendulum.toml"
-CODEGEN_VERSION = "1"
+CODEGEN_VERSION = "3"  # 2: SX-native derivation, CPython entry points, inverse dynamics; 3: content-named library
 
 
 @dataclass
 class CompiledModel:
     """Numeric model of one robot, evaluated through generated code.
+
+    Every evaluation method takes an optional ``out``: a writeable
+    C-contiguous float64 array of the result's shape, written and returned
+    (no allocation).  A wrong input shape raises ``ValueError`` naming the
+    method and the argument.
 
     Attributes
     ----------
@@ -48,11 +54,16 @@ class CompiledModel:
     op : numpy.ndarray
         Operating point ``[q, qd]``, shape (2n,).
     key : str
-        Cache key (content hash of the description and the xval version).
+        Cache key: content hash of the description, the xval version, the
+        derivation's source digest and the backend (see :mod:`symbolic.cache`).
     backend : str
-        ``"c"`` (compiled, called by ctypes) or ``"casadi"`` (CasADi's evaluator).
+        ``"c"`` (compiled) or ``"casadi"`` (CasADi's evaluator, no C compiler).
     meta : dict
-        Everything else the derivation recorded (expressions, timings, checks).
+        Everything else the derivation recorded (expressions, timings, checks);
+        ``meta["entry_points"]`` says how compiled code is called
+        (``"cpython"``: the entry's extension module; ``"ctypes"``: its flat
+        entry points, when the extension is unavailable, with the reason in
+        ``meta["entry_point_problem"]``).
     """
 
     name: str
@@ -66,149 +77,104 @@ class CompiledModel:
     meta: dict[str, Any]
     folder: Path
     _specs: dict[str, dict[str, Any]] = field(repr=False, default_factory=dict)
-    _lib: Any = field(repr=False, default=None)
+    _ev: Any = field(repr=False, default=None)
     _casadi: dict[str, Any] = field(repr=False, default_factory=dict)
-    _fast: dict[str, Any] = field(repr=False, default_factory=dict)
 
     # ------------------------------------------------------------ low level
-    def _call1(self, name: str, *inputs: np.ndarray) -> np.ndarray:
-        """One point through preallocated buffers: the hot path (a few microseconds).
-
-        Inputs are copied into buffers whose addresses are computed once; the
-        result is a fresh array (rows, cols).  Not re-entrant across threads.
-        """
-        fast = self._fast.get(name)
-        if fast is None:
-            if self.backend != "c":
-                return self._call(name, 1, *inputs)[0]
-            spec = self._specs[name]
-            rows, cols = spec["output"]
-            bufs = [np.zeros(size) for _, size, _ in spec["inputs"]]
-            out = np.zeros((cols, rows))
-            fast = (getattr(self._lib, "xval_" + name), bufs, [b.ctypes.data for b in bufs], out, out.ctypes.data)
-            self._fast[name] = fast
-        fn, bufs, addrs, out, out_addr = fast
-        for b, x in zip(bufs, inputs):
-            b[:] = x
-        if fn(1, *addrs, out_addr) != 0:
-            raise FloatingPointError(f"evaluation of {name} failed")
-        return out.T.copy()
-
-    def _vec1(self, name: str, *inputs: np.ndarray) -> np.ndarray:
-        """:meth:`_call1` for a column-vector output, returned as shape (rows,)."""
-        fast = self._fast.get(name)
-        if fast is None:
-            return self._call1(name, *inputs)[:, 0]
-        fn, bufs, addrs, out, out_addr = fast
-        for b, x in zip(bufs, inputs):
-            b[:] = x
-        if fn(1, *addrs, out_addr) != 0:
-            raise FloatingPointError(f"evaluation of {name} failed")
-        return out[0].copy()
-
-    def _call(self, name: str, count: int, *inputs: np.ndarray) -> np.ndarray:
-        spec = self._specs[name]
-        rows, cols = spec["output"]
-        if self.backend == "c":
-            args = [np.ascontiguousarray(x, dtype=np.float64) for x in inputs]
-            out = np.empty((count, cols, rows))
-            fn = getattr(self._lib, "xval_" + name)
-            if fn(count, *[x.ctypes.data for x in args], out.ctypes.data) != 0:
-                raise FloatingPointError(f"evaluation of {name} failed")
-            return out.transpose(0, 2, 1)
-        f = self._casadi_fn(name)
-        res = np.empty((count, rows, cols))
-        for k in range(count):
-            vals = []
-            for (nm, size, batched), x in zip(spec["inputs"], inputs):
-                vals.append(np.reshape(x, (-1, size))[k if batched else 0])
-            res[k] = np.asarray(f(*vals)).reshape(rows, cols, order="F") if rows * cols else 0
-        return res
-
     def _casadi_fn(self, name: str) -> Any:
         if name not in self._casadi:
             import casadi as ca
 
-            self._casadi[name] = ca.Function.load(str(self.folder / f"{name}.casadi"))
+            # written by symbolic.codegen.save_function as Function.serialize() text
+            self._casadi[name] = ca.Function.deserialize((self.folder / f"{name}.casadi").read_text())
         return self._casadi[name]
 
     def casadi_function(self, name: str) -> Any:
         """The CasADi ``Function`` ``name`` (for CVODES, maps or derivatives)."""
         return self._casadi_fn(name)
 
-    def _params(self, a: np.ndarray | None) -> np.ndarray:
-        return self.a if a is None else np.asarray(a, dtype=np.float64)
-
     # ------------------------------------------------------------ single points
-    def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+    def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """Joint accelerations ``M^-1 (tau - F)``, shape (n,)."""
-        return self._vec1("fd", q, qd, tau, self._params(a))
+        return self._ev.fd(q, qd, tau, self.a if a is None else a, out)
 
-    def state_derivative(self, x: np.ndarray, tau: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+    def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
+        """Joint torques ``M qdd + F`` (Newton–Euler), shape (n,)."""
+        return self._ev.id(q, qd, qdd, self.a if a is None else a, out)
+
+    def state_derivative(self, x: np.ndarray, tau: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """``d/dt [q, qd]`` (eq. 4), shape (2n,)."""
-        return self._vec1("xdot", x, tau, self._params(a))
+        return self._ev.xdot(x, tau, self.a if a is None else a, out)
 
-    def mass_matrix(self, q: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+    def mass_matrix(self, q: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """``M(q)``, shape (n, n)."""
-        return self._call1("M", q, self._params(a))
+        return self._ev.M(q, self.a if a is None else a, out)
 
-    def bias(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+    def bias(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """``F = C qd + V qd + G``, shape (n,)."""
-        return self._vec1("F", q, qd, self._params(a))
+        return self._ev.F(q, qd, self.a if a is None else a, out)
 
-    def gravity(self, q: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+    def gravity(self, q: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """``G(q)``, shape (n,)."""
-        return self._vec1("G", q, self._params(a))
+        return self._ev.G(q, self.a if a is None else a, out)
 
-    def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+    def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """``C(q, qd)`` from the Christoffel symbols of M, shape (n, n)."""
-        return self._call1("C", q, qd, self._params(a))
+        return self._ev.C(q, qd, self.a if a is None else a, out)
 
     def energy(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> tuple[float, float]:
         """Kinetic and potential energy ``(T, U)``, J."""
-        e = self._vec1("energy", q, qd, self._params(a))
+        e = self._ev.energy(q, qd, self.a if a is None else a)
         return float(e[0]), float(e[1]) + self.potential_offset
 
     def hamiltonian(self, q: np.ndarray, qd: np.ndarray, a: np.ndarray | None = None) -> float:
         """``H = T + U``, J."""
-        return float(self._vec1("energy", q, qd, self._params(a))[2]) + self.potential_offset
+        return float(self._ev.energy(q, qd, self.a if a is None else a)[2]) + self.potential_offset
 
-    def phi_d(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    def phi_d(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Dynamic regressor, ``phi_d @ a = M qdd + F``; shape (n, n_base)."""
-        return self._call1("phi_d", q, qd, qdd)
+        return self._ev.phi_d(q, qd, qdd, out)
 
-    def phi_e(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def phi_e(self, q: np.ndarray, qd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Energy regressor, ``phi_e @ a = H - potential_offset``; shape (n_base,)."""
-        return self._vec1("phi_e", q, qd)
+        return self._ev.phi_e(q, qd, out)
 
-    # ------------------------------------------------------------ batches
+    # ------------------------------------------------------------ batches (K states, one call)
+    def forward_dynamics_many(self, Q: np.ndarray, QD: np.ndarray, TAU: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
+        """Joint accelerations at many states, shape (K, n)."""
+        return self._ev.fd(_rows(Q), _rows(QD), _rows(TAU), self.a if a is None else a, out)
+
+    def inverse_dynamics_many(self, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
+        """Joint torques at many states, shape (K, n)."""
+        return self._ev.id(_rows(Q), _rows(QD), _rows(QDD), self.a if a is None else a, out)
+
     def energies(self, Q: np.ndarray, QD: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """``[T, U, H]`` at many states, shape (K, 3)."""
-        e = self._call("energy", len(Q), Q, QD, self._params(a))[:, :, 0]
+        e = self._ev.energy(_rows(Q), _rows(QD), self.a if a is None else a)
         e[:, 1:] += self.potential_offset
         return e
 
-    def mass_matrices(self, Q: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+    def mass_matrices(self, Q: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """``M`` at many configurations, shape (K, n, n)."""
-        return self._call("M", len(Q), Q, self._params(a))
+        return self._ev.M(_rows(Q), self.a if a is None else a, out)
 
-    def biases(self, Q: np.ndarray, QD: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
+    def biases(self, Q: np.ndarray, QD: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
         """``F`` at many states, shape (K, n)."""
-        return self._call("F", len(Q), Q, QD, self._params(a))[:, :, 0]
+        return self._ev.F(_rows(Q), _rows(QD), self.a if a is None else a, out)
 
-    def phi_d_many(self, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray) -> np.ndarray:
+    def phi_d_many(self, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Dynamic regressor at many states, shape (K, n, n_base)."""
-        return self._call("phi_d", len(Q), Q, QD, QDD)
+        return self._ev.phi_d(_rows(Q), _rows(QD), _rows(QDD), out)
 
-    def phi_e_many(self, Q: np.ndarray, QD: np.ndarray) -> np.ndarray:
+    def phi_e_many(self, Q: np.ndarray, QD: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Energy regressor at many states, shape (K, n_base)."""
-        return self._call("phi_e", len(Q), Q, QD)[:, :, 0]
+        return self._ev.phi_e(_rows(Q), _rows(QD), out)
 
     # ------------------------------------------------------------ linearization
     def linearization(self, a: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Continuous ``(A, B)`` at the operating point (eq. 6); B has actuated columns."""
-        p = self._params(a)
-        return self._call("A", 1, p)[0], self._call("B", 1, p)[0]
+        p = self.a if a is None else a
+        return self._ev.A(p), self._ev.B(p)
 
     @property
     def potential_offset(self) -> float:
@@ -225,27 +191,44 @@ class CompiledModel:
 
     def with_parameters(self, a: np.ndarray) -> "CompiledModel":
         """The same compiled code with other base-parameter values."""
-        out = CompiledModel(**{k: getattr(self, k) for k in self.__dataclass_fields__ if k != "_fast"})
+        out = CompiledModel(**{k: getattr(self, k) for k in self.__dataclass_fields__})
         out.a = np.asarray(a, dtype=np.float64).copy()
         return out
+
+
+def _rows(X: Any) -> Any:
+    """A batch argument: a 1-D array is one state of a batch of one (the batch methods always return a batch)."""
+    return X[None, :] if isinstance(X, np.ndarray) and X.ndim == 1 else X
+
+
+def _evaluator(meta: dict[str, Any], folder: Path, specs: dict[str, dict[str, Any]], casadi_fn: Any) -> tuple[Any, float]:
+    """The evaluator of an entry (see :mod:`symbolic.evaluators`) and the time to load it, s."""
+    from symbolic import evaluators
+
+    t0 = time.perf_counter()
+    if meta["backend"] != "c":
+        return evaluators.casadi_evaluator(casadi_fn, specs), 0.0
+    if meta.get("entry_points") == "cpython":
+        try:
+            ev = evaluators.load_extension(folder / meta["library"])
+        except ImportError as exc:
+            meta["entry_points"] = "ctypes"
+            meta["entry_point_problem"] = f"the extension module did not load: {exc}"
+        else:
+            if getattr(ev, "IDENTITY", None) == meta["description_digest"]:
+                return ev, time.perf_counter() - t0
+            # the library answers for another description: never call it; CasADi's
+            # evaluator of the entry's own serialized functions is slower but right
+            meta["backend"], meta["entry_points"] = "casadi", ""
+            meta["fallback_reason"] = f"the compiled library {folder / meta['library']} belongs to another model (IDENTITY {getattr(ev, 'IDENTITY', None)!r})"
+            return evaluators.casadi_evaluator(casadi_fn, specs), time.perf_counter() - t0
+    return evaluators.ctypes_evaluator(folder / meta["library"], specs), time.perf_counter() - t0
 
 
 def _open(entry: CacheEntry, cache_hit: bool, timings: dict[str, float]) -> CompiledModel:
     meta = json.loads((entry.folder / "model.json").read_text())
     specs = {s["name"]: s for s in meta["functions"]}
-    lib = None
-    backend = meta["backend"]
-    if backend == "c":
-        t0 = time.perf_counter()
-        lib = ctypes.CDLL(str(entry.folder / "model.so"))
-        for s in meta["functions"]:
-            fn = getattr(lib, "xval_" + s["name"])
-            fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * (len(s["inputs"]) + 1)
-            fn.restype = ctypes.c_int
-        timings["load_library"] = time.perf_counter() - t0
-    meta["cache_hit"] = cache_hit
-    meta.setdefault("timings_s", {}).update(timings)
-    return CompiledModel(
+    model = CompiledModel(
         name=meta["name"],
         n=meta["n"],
         base_names=[p["name"] for p in meta["base_parameters"]],
@@ -253,12 +236,18 @@ def _open(entry: CacheEntry, cache_hit: bool, timings: dict[str, float]) -> Comp
         actuated=tuple(meta["actuated"]),
         op=np.array(meta["op"]),
         key=entry.key,
-        backend=backend,
+        backend=meta["backend"],
         meta=meta,
         folder=entry.folder,
         _specs=specs,
-        _lib=lib,
     )
+    model._ev, seconds = _evaluator(meta, entry.folder, specs, model._casadi_fn)
+    model.backend = meta["backend"]  # the evaluator may have refused the library
+    if meta["backend"] == "c":
+        timings["load_library"] = seconds
+    meta["cache_hit"] = cache_hit
+    meta.setdefault("timings_s", {}).update(timings)
+    return model
 
 
 _SOURCE_DIGEST: list[str] = []
@@ -294,23 +283,51 @@ def load_model(path: str | Path = DEFAULT_ROBOT, *, rebuild: bool = False, compi
     DescriptionError
         If the description is invalid (only checked on a cache miss; a hit
         means the same bytes were checked before).
+    CacheUnwritable
+        If the model must be built and the cache folder cannot be written.
     """
     t0 = time.perf_counter()
     path = Path(path)
-    key = description_key(path, extra=f"{__version__}:{CODEGEN_VERSION}:{_source_digest()}:{'c' if compiler else 'casadi'}")
+    material = key_material(
+        path,
+        xval_version=__version__,
+        codegen_version=CODEGEN_VERSION,
+        source_digest=_source_digest(),
+        backend="c" if compiler else "casadi",
+        # the compiled entry points are a CPython extension built against this numpy
+        python=sys.implementation.cache_tag,
+        numpy=np.__version__,
+    )
+    key = key_of(material)
     timings = {"hash": time.perf_counter() - t0}
+    why = "rebuild requested"
     if not rebuild:
-        entry = lookup(key)
+        entry, why = lookup(key, material)  # the entry's recorded material must be this request's
         if entry is not None:
             model = _open(entry, True, timings)
-            model.meta["timings_s"]["warm_load"] = time.perf_counter() - t0
-            return model
+            if not (compiler is True and model.meta.get("built_without_compiler") and _compiler_now()):
+                model.meta["timings_s"]["warm_load"] = time.perf_counter() - t0
+                return model
+            # cached on CasADi's evaluator because no compiler was found; there is one now
+            why, rebuild = "built without a C compiler, and one is now available", True
     from symbolic.build import build_entry
 
-    entry = store(key, lambda folder: build_entry(path, folder, compiler=compiler), replace=rebuild)
+    with _BUILD_LOCK:  # CasADi's SX graphs are not thread-safe: one derivation at a time per process
+        entry = store(key, lambda folder: build_entry(path, folder, compiler=compiler), material=material, replace=rebuild)
     model = _open(entry, False, timings)
+    model.meta["cache_miss_reason"] = why
     model.meta["timings_s"]["total"] = time.perf_counter() - t0
     return model
+
+
+#: Serializes derivations within a process (processes deriving at once are safe: the cache publishes by rename).
+_BUILD_LOCK = threading.Lock()
+
+
+def _compiler_now() -> bool:
+    from symbolic.compiler import find_compiler
+
+    return find_compiler() is not None
 
 
 __all__ = ["CompiledModel", "DEFAULT_ROBOT", "ROBOTS", "load_model", "cache_root"]

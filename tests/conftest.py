@@ -34,3 +34,11 @@ def pendulum_model(xval_cache_dir):
     from symbolic.model import load_model
 
     return load_model(PENDULUM)
+
+
+@pytest.fixture(scope="session")
+def pendulum_bundle():
+    """The pendulum's bundle: description, scenarios and controller weights."""
+    from harness.bundle import load_bundle
+
+    return load_bundle(PENDULUM)

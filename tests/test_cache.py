@@ -106,6 +106,12 @@ def test_cold_then_warm(cache_env, reference):
     assert load_model(cache_env).meta["cache_hit"] is True
 
 
+def _lib(folder):
+    """The entry's compiled library (its name carries its content hash)."""
+    (lib,) = folder.glob("model-*.so")
+    return lib
+
+
 def _replace(path: Path, data: bytes) -> None:
     """Write new bytes under ``path`` as a new file.
 
@@ -118,9 +124,9 @@ def _replace(path: Path, data: bytes) -> None:
 
 
 CORRUPTIONS = {
-    "truncated model.so": lambda f: _replace(f / "model.so", (f / "model.so").read_bytes()[:1000]),
+    "truncated model.so": lambda f: _replace(_lib(f), _lib(f).read_bytes()[:1000]),
     "flipped byte in model.so": lambda f: _replace(
-        f / "model.so", (lambda b: b[:4000] + bytes([b[4000] ^ 0xFF]) + b[4001:])((f / "model.so").read_bytes())
+        _lib(f), (lambda b: b[:4000] + bytes([b[4000] ^ 0xFF]) + b[4001:])(_lib(f).read_bytes())
     ),
     "garbage model.json": lambda f: _replace(f / "model.json", b"{ not json"),
     "edited model.json": lambda f: _replace(

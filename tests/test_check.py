@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from engine_helpers import DESCRIPTION, REPO, require_engine
-from harness.check import CheckResult, format_table, run_check
+from harness.check import run_check
+from harness.check_result import CheckResult, format_table
 from harness.engines import ENGINES
 from symbolic.errors import DescriptionError
 

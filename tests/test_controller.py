@@ -6,13 +6,25 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from harness.controller import PAPER_DT, PAPER_Q, PAPER_R, LQController, design_lq
+from harness.controller import LQController, design_lq
+
+#: The paper's List 5, transcribed: Q = diag(12000, 3000, 5000, 1000, 800, 500, 500, 300), R = diag(1, 1), dt = 0.0084.
+PAPER_DT = 0.0084
+PAPER_Q = (12000.0, 3000.0, 5000.0, 1000.0, 800.0, 500.0, 500.0, 300.0)
+PAPER_R = (1.0, 1.0)
 
 
 @pytest.fixture(scope="module")
-def controller(pendulum_model):
+def controller(pendulum_model, pendulum_bundle):
     A, B = pendulum_model.linearization()
-    return design_lq(A, B, pendulum_model.op, pendulum_model.actuated, pendulum_model.key)
+    w = pendulum_bundle.controller
+    return design_lq(A, B, pendulum_model.op, pendulum_model.actuated, pendulum_model.key, dt=w.dt, Q=w.Q, R=w.R)
+
+
+def test_the_bundle_carries_list_5(pendulum_bundle):
+    """The pendulum's bundle holds the paper's List 5 weights and period (known answer)."""
+    w = pendulum_bundle.controller
+    assert (w.dt, w.Q, w.R) == (PAPER_DT, PAPER_Q, PAPER_R)
 
 
 def _gain_from_P(Phi, Gamma, R, P):
@@ -85,13 +97,14 @@ def test_cached_design_equals_a_fresh_one_and_survives_corruption(pendulum_model
 
     A, B = pendulum_model.linearization()
     args = (A, B, pendulum_model.op, pendulum_model.actuated, pendulum_model.key)
-    first = design_lq_cached(*args)
-    again = design_lq_cached(*args)
+    kw = {"dt": PAPER_DT, "Q": PAPER_Q, "R": PAPER_R}
+    first = design_lq_cached(*args, **kw)
+    again = design_lq_cached(*args, **kw)
     assert np.array_equal(first.F, controller.F) and np.array_equal(again.F, controller.F)
     assert np.array_equal(again.poles, controller.poles)
     for f in (cache_root() / "controllers").glob("*.json"):
         f.write_text("{not json")
-    assert np.array_equal(design_lq_cached(*args).F, controller.F)
+    assert np.array_equal(design_lq_cached(*args, **kw).F, controller.F)
     # other weights are another design
-    other = design_lq_cached(*args, Q=tuple(2 * q for q in PAPER_Q))
+    other = design_lq_cached(*args, dt=PAPER_DT, Q=tuple(2 * q for q in PAPER_Q), R=PAPER_R)
     assert not np.allclose(other.F, controller.F)

@@ -30,7 +30,6 @@ pytest.importorskip("pybullet")
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE_ARGS = ["--duration", "0.5", "--static-states", "0", "--scenario", "passive"]
-FAULTS_SURVIVED: list[str] = []
 
 
 def _compare(capsys, out: Path, *extra: str, engines: str = "reference,mujoco,bullet"):
@@ -84,7 +83,6 @@ def test_engine_raising_partway(warm, tmp_path, capsys, monkeypatch):
     assert rep["engines"]["mujoco"]["status"] == "ok" and rep["engines"]["reference"]["status"] == "ok"
     assert (out / "passive.mcap").stat().st_size > 0
     _assert_clean(out)
-    FAULTS_SURVIVED.append("engine raises partway")
 
 
 def test_engine_returning_nan(warm, tmp_path, capsys, monkeypatch):
@@ -111,7 +109,6 @@ def test_engine_returning_nan(warm, tmp_path, capsys, monkeypatch):
     assert rep["engines"]["mujoco"]["scenarios"]["passive"]["diverged_at_s"] is not None
     assert rep["engines"]["bullet"]["status"] == "ok"
     _assert_clean(out)
-    FAULTS_SURVIVED.append("engine returns NaN")
 
 
 def test_tiny_timeout(warm, tmp_path, capsys):
@@ -124,7 +121,6 @@ def test_tiny_timeout(warm, tmp_path, capsys):
         assert ent["status"] == "failed" and ent["reason"].startswith("timeout"), ent
         assert ent["verdict"]["summary"].startswith("failed: timeout")
     _assert_clean(out)
-    FAULTS_SURVIVED.append("timeout")
 
 
 def _enospc_for(monkeypatch, match):
@@ -163,12 +159,22 @@ def test_disk_full(previous_run, tmp_path, capsys, monkeypatch, which):
     out = tmp_path / "run"
     shutil.copytree(previous_run, out)
     before = _snapshot(out)
-    match = {
-        "report.json": lambda s, d: d.name == "report.json",
-        "any-file": lambda s, d: True,
-        "publish": lambda s, d: ".tmp-" in s.name and d.name == "run",  # the final rename of the folder
-    }[which]
-    hits = _enospc_for(monkeypatch, match)
+    if which == "publish":  # the swap of the complete run with the previous one (harness/run_folder.py)
+        import harness.run_folder
+
+        hits = []
+
+        def exchange(tmp, dst):
+            hits.append((str(tmp), str(dst)))
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
+
+        monkeypatch.setattr(harness.run_folder, "_exchange", exchange)
+    else:
+        match = {
+            "report.json": lambda s, d: d.name == "report.json",
+            "any-file": lambda s, d: True,
+        }[which]
+        hits = _enospc_for(monkeypatch, match)
     code, o, e = _compare(capsys, out, engines="reference,mujoco")
     monkeypatch.undo()
     assert hits, "the fault was never triggered"
@@ -177,7 +183,6 @@ def test_disk_full(previous_run, tmp_path, capsys, monkeypatch, which):
     assert len(line) == 1 and "No space left on device" in line[0] and str(out) in line[0], e
     assert _snapshot(out) == before, "the previous run folder changed"
     _assert_clean(out)
-    FAULTS_SURVIVED.append(f"disk full ({which})")
 
 
 def test_disk_full_without_a_previous_run(warm, tmp_path, capsys, monkeypatch):
@@ -188,7 +193,6 @@ def test_disk_full_without_a_previous_run(warm, tmp_path, capsys, monkeypatch):
     assert code != 0 and "No space left on device" in e
     assert not out.exists()
     _assert_clean(out)
-    FAULTS_SURVIVED.append("disk full (no previous run)")
 
 
 #: Runs ``xval compare`` after arranging for the process to SIGINT itself at a
@@ -256,7 +260,6 @@ def test_sigint_at_a_chosen_point(previous_run, tmp_path, phase, n):
     assert "Traceback" not in e and "interrupted" in e, e
     assert _snapshot(out) == before  # complete previous files, nothing partial
     _assert_clean(out)
-    FAULTS_SURVIVED.append(f"SIGINT ({phase})")
 
 
 def test_sigint_without_a_previous_run(warm, tmp_path):
@@ -265,7 +268,6 @@ def test_sigint_without_a_previous_run(warm, tmp_path):
     assert code == 130, e
     assert not out.exists()  # no files rather than partial ones
     _assert_clean(out)
-    FAULTS_SURVIVED.append("SIGINT (no previous run)")
 
 
 def test_sigint_from_outside_after_2s(previous_run, tmp_path):
@@ -289,9 +291,3 @@ def test_sigint_from_outside_after_2s(previous_run, tmp_path):
     assert "Traceback" not in e
     assert _snapshot(out) == before
     _assert_clean(out)
-    FAULTS_SURVIVED.append("SIGINT (external, 2 s)")
-
-
-def test_zz_faults_survived():
-    print(f"faults survived: {len(FAULTS_SURVIVED)}: {FAULTS_SURVIVED}")
-    assert len(FAULTS_SURVIVED) >= 11

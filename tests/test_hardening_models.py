@@ -74,7 +74,3 @@ def test_broken_model_file(tmp_path, capsys, case_id, kind, text, codes):
     else:  # the file loaded but the check failed: the table names the model and says FAIL
         assert str(f) in out, out
         assert "check failed" in out.lower() or "fail" in out.lower(), out
-
-
-def test_case_count():
-    assert len(CASES) >= 15

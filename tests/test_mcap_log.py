@@ -13,6 +13,8 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
@@ -370,3 +372,214 @@ def test_non_finite_values_become_null_or_absent(tmp_path, desc):
     _, q, qd, _ = mcap_log.read_trajectories(path)["mujoco"]
     assert math.isnan(q[5, 2]) and math.isnan(qd[6, 1])
     assert mcap_log.summarize(path)["valid"]
+
+
+# --------------------------------------------------------------------------- (h) lock-step names
+
+
+def _engine_run(desc, name: str, integrator: str, phase: float) -> RunResult:
+    t = np.arange(K + 1) * DT
+    return RunResult(name, "lq", "ok", trajectory=_trajectory(desc, t, phase, energy=True),
+                     info={"name": name, "integrator": integrator})
+
+
+def _twin(desc, scheme: str, phase: float) -> RunResult:
+    """A lock-step twin as the compare loop names it: after its scheme, not its engine."""
+    t = np.arange(K + 1) * DT
+    return RunResult(f"lockstep-{scheme}", "lq", "ok", trajectory=_trajectory(desc, t, phase),
+                     info={"name": f"lockstep-{scheme}", "integrator": scheme})
+
+
+def _topics(path: Path) -> set[str]:
+    with open(path, "rb") as f:
+        return {c.topic for c in make_reader(f).get_summary().channels.values()}
+
+
+def _expected_topics(sims: list[str], reference: str | None = "reference") -> set[str]:
+    """Every topic of simulators ``sims``; ``/<sim>/error`` for all but the reference (none without one)."""
+    leaves = ("joint_states", "tf", "scene", "controller", "energy")
+    out = {f"/{s}/{leaf}" for s in sims for leaf in leaves}
+    return out | {f"/{s}/error" for s in sims if reference is not None and s != reference}
+
+
+def test_shared_twin_is_written_under_each_engine(tmp_path, desc):
+    shared = _twin(desc, "semi-implicit-euler", 0.04)
+    runs = [
+        RunResult("reference", "lq", "ok", trajectory=_trajectory(desc, np.arange(K + 1) * DT, 0.0)),
+        _engine_run(desc, "mujoco", "euler", 0.01),
+        _engine_run(desc, "dart", "euler", 0.02),
+        RunResult("bullet", "lq", "unavailable", reason="pybullet is not installed"),
+        shared,
+    ]
+    path = mcap_log.write_scenario_mcap(
+        tmp_path / "lq.mcap", "lq", runs, desc, metadata={}, attachments={},
+        twins={"mujoco": shared.simulator, "dart": shared.simulator},
+    )
+    assert _topics(path) == _expected_topics(["reference", "mujoco", "dart", "lockstep-mujoco", "lockstep-dart"])
+    got = mcap_log.read_trajectories(path)
+    for sim in ("lockstep-mujoco", "lockstep-dart"):
+        assert _bits(got[sim][1]) == _bits(shared.trajectory.q) and _bits(got[sim][0]) == _bits(shared.trajectory.t)
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    frames = {x["child_frame_id"].split("/")[0] for _, c, m in _messages(path)
+              if c.topic.endswith("/tf") for x in json.loads(m.data)["transforms"]}
+    assert frames == {"reference", "mujoco", "dart", "lockstep-mujoco", "lockstep-dart"}
+    records = {r["simulator"]: r for r in json.loads(meta[mcap_log.RUNS_METADATA]["runs"])}
+    assert records["lockstep-dart"]["twin_of"] == "dart" and records["lockstep-dart"]["run"] == shared.simulator
+    assert shared.simulator not in records
+
+
+def test_twin_is_found_from_the_engine_runs(tmp_path, desc):
+    """Without an explicit map, each engine's twin is the one running its integrator's scheme."""
+    runs = [
+        _engine_run(desc, "mujoco", "rk4", 0.01),
+        _twin(desc, "semi-implicit-euler", 0.04),  # nobody's: stays under its own name
+        _twin(desc, "rk4", 0.05),
+    ]
+    path = mcap_log.write_scenario_mcap(tmp_path / "lq.mcap", "lq", runs, desc, metadata={}, attachments={})
+    assert _topics(path) == _expected_topics(["mujoco", "lockstep-semi-implicit-euler", "lockstep-mujoco"], reference=None)
+    got = mcap_log.read_trajectories(path)
+    assert _bits(got["lockstep-mujoco"][1]) == _bits(runs[2].trajectory.q)
+
+
+# --------------------------------------------------------------------------- (i) energy from metrics
+
+
+def _energy_messages(path: Path, sim: str) -> list[dict]:
+    return [json.loads(m.data) for _, c, m in _messages(path) if c.topic == f"/{sim}/energy"]
+
+
+def _as_json(a: np.ndarray) -> list:
+    return [float(v) if math.isfinite(v) else None for v in a]
+
+
+def test_energy_topic_is_the_metrics_balance(mcap_file, runs):
+    from harness.metrics import energy_balance, residual_series
+
+    tr = next(r for r in runs if r.simulator == "mujoco").trajectory
+    en = _energy_messages(mcap_file, "mujoco")
+    r, W = residual_series(tr)
+    assert [e["residual"] for e in en[1:]] == _as_json(r)  # bit for bit: one computation
+    assert [e["W"] for e in en[1:]] == _as_json(W)
+    assert en[0]["residual"] == en[0]["W"] == 0.0
+    balance = energy_balance(tr)
+    assert max(abs(e["residual"]) for e in en) == balance["balance_residual_max_J"]
+    assert en[-1]["W_total"] == pytest.approx(balance["work_total_J"], rel=1e-12, abs=1e-15)
+
+
+@given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from([1e-3, 1.0, 1e3]), k=st.integers(1, 40))
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_energy_residual_equals_metrics_residual(tmp_path, desc, seed, scale, k):
+    """Every sample of ``/<sim>/energy`` is metrics.py's number, bit for bit, on random trajectories."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-3, 3, (k + 1, 4))
+    u = scale * rng.standard_normal((k + 1, 4))
+    H = scale * rng.standard_normal(k + 1)
+    t = np.arange(k + 1) * DT
+    tr = Trajectory(t=t, x=np.hstack([q, np.zeros_like(q)]), u=u, H=H)
+    path = mcap_log.write_scenario_mcap(tmp_path / "h.mcap", "lq", [RunResult("sim", "lq", "ok", trajectory=tr)],
+                                        desc, metadata={}, attachments={})
+    from harness.metrics import residual_series
+
+    en = _energy_messages(path, "sim")
+    r, W = residual_series(tr)
+    assert [e["residual"] for e in en[1:]] == _as_json(r)  # bit for bit: one computation
+    assert [e["W"] for e in en[1:]] == _as_json(W)
+    from harness.metrics import energy_series
+
+    s = energy_series(tr)
+    assert [e["residual"] for e in en] == _as_json(s.residual)
+    assert [e["drift"] for e in en] == _as_json(s.drift) and [e["W_total"] for e in en] == _as_json(s.work_total)
+
+
+# --------------------------------------------------------------------------- (j) scene and colours
+
+
+def _scene_of(path: Path, sim: str) -> dict:
+    return next(json.loads(m.data) for _, c, m in _messages(path) if c.topic == f"/{sim}/scene")
+
+
+def test_scene_does_not_depend_on_parameter_names(tmp_path):
+    """The drawing comes from frames and inertia: renaming a parameter changes nothing."""
+    import re
+
+    from symbolic.description import parse_description
+
+    text = DESCRIPTION.read_text()
+    renamed = re.sub(r"\bl\b", "rod_length", re.sub(r"\br\b", "rod_radius", text))
+    assert renamed != text
+    scenes = []
+    for i, src in enumerate((text, renamed)):
+        d = parse_description(src)
+        t = np.arange(3) * DT
+        tr = Trajectory(t=t, x=np.tile(d.op, (3, 1)), u=np.zeros((3, 4)), H=np.zeros(3))
+        p = mcap_log.write_scenario_mcap(tmp_path / f"{i}.mcap", "lq", [RunResult("reference", "lq", "ok", trajectory=tr)],
+                                         d, metadata={}, attachments={})
+        scenes.append(_scene_of(p, "reference"))
+    assert scenes[0] == scenes[1]
+
+
+@given(
+    dims=st.tuples(*[st.floats(0.01, 1.0)] * 3),
+    mass=st.floats(0.1, 20.0),
+    com=st.tuples(*[st.floats(-0.5, 0.5).map(lambda v: round(v, 6))] * 3),  # within the description's range
+)
+@settings(max_examples=30, deadline=None)
+def test_a_uniform_box_is_drawn_as_itself(dims, mass, com):
+    """A link with a solid box's inertia is drawn as that box, centred at its centre of mass."""
+    from harness.mcap_scene import scene_update
+    from symbolic.description import parse_description
+
+    a, b, c = dims
+    I = [mass * (b * b + c * c) / 12, mass * (a * a + c * c) / 12, mass * (a * a + b * b) / 12]
+    text = f"""schema = "xval.robot/1"
+[robot]
+name = "box"
+gravity = [0.0, 0.0, -9.81]
+op = [0.0, 0.0]
+actuated = [1]
+[parameters]
+[[joints]]
+name = "j1"
+type = "revolute"
+a = 0.0
+d = 0.0
+alpha = 0.0
+[[links]]
+name = "body"
+mass = {mass!r}
+com = [{com[0]!r}, {com[1]!r}, {com[2]!r}]
+inertia = [[{I[0]!r}, 0.0, 0.0], [0.0, {I[1]!r}, 0.0], [0.0, 0.0, {I[2]!r}]]
+"""
+    d = parse_description(text)
+    scene = scene_update(d, "sim", ["sim/body"], 0, {"r": 0.5, "g": 0.5, "b": 0.5, "a": 1.0})
+    cubes = [cube for e in scene["entities"] for cube in e["cubes"]]
+    assert len(cubes) == 1
+    cube = cubes[0]
+    p, o, s = cube["pose"]["position"], cube["pose"]["orientation"], cube["size"]
+    assert [p["x"], p["y"], p["z"]] == pytest.approx(list(com), abs=1e-12)
+    # the box's edges, rotated by its orientation, are the link axes scaled by a, b, c (in some order)
+    x, y, z, w = o["x"], o["y"], o["z"], o["w"]
+    R = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+    edges = np.abs(R * np.array([s["x"], s["y"], s["z"]]))  # column j: edge j in link axes
+    assert np.allclose(np.sort(edges.sum(1)), np.sort(edges.max(1)), atol=1e-6 * max(dims))  # axis-aligned
+    assert edges.max(1) == pytest.approx(list(dims), rel=1e-6, abs=1e-9)
+
+
+def test_colours_come_from_the_engine_registry(mcap_file):
+    from harness.engines.registry import engine_spec
+
+    def rgb(sim: str) -> tuple[float, float, float]:
+        col = _scene_of(mcap_file, sim)["entities"][0]["cubes"][0]["color"]
+        return col["r"], col["g"], col["b"]
+
+    hexa = engine_spec("mujoco").colour.lstrip("#")
+    assert rgb("mujoco") == pytest.approx([int(hexa[i:i + 2], 16) / 255 for i in (0, 2, 4)])
+    light, base = rgb("lockstep-mujoco"), rgb("mujoco")
+    assert all(lc >= bc for lc, bc in zip(light, base)) and light != base  # a lighter tint
+    r, g, b = rgb("reference")
+    assert r == g == b  # grey

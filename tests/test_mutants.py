@@ -24,7 +24,6 @@ ROOT = Path(__file__).resolve().parents[1]
 URDF = (ROOT / "urdf/scara_pendulum/scara_pendulum.urdf").read_text()
 MJCF = (ROOT / "mjcf/scara_pendulum/scara_pendulum.xml").read_text()
 STATES = 20
-DETECTED: dict[str, str] = {}
 
 
 def _sub(text: str, old: str, new: str, count: int = 1) -> str:
@@ -74,10 +73,8 @@ def test_file_mutant_is_flagged(tmp_path, mutant):
         res = _check_file(tmp_path, kind, text)
     except DescriptionError as exc:  # refused on load: flagged too, with the file named
         assert "mutant" in str(exc)
-        DETECTED[mutant] = f"refused: {exc.field}"
         return
     assert not res.ok, f"{mutant} passed the static check"
-    DETECTED[mutant] = "check failed"
 
 
 def test_adapter_gravity_left_out_is_flagged(monkeypatch):
@@ -95,7 +92,6 @@ def test_adapter_gravity_left_out_is_flagged(monkeypatch):
     monkeypatch.setattr(MujocoEngine, "__init__", no_gravity)
     res = run_check(DEFAULT_ROBOT, engines=("mujoco",), n_states=STATES)
     assert not res.ok
-    DETECTED["adapter-mujoco-no-gravity"] = "check failed"
 
 
 def test_mjcf_without_gravity_is_overridden_by_the_description(tmp_path):
@@ -119,10 +115,10 @@ def test_bullet_default_damping_is_flagged_dynamically(monkeypatch, tmp_path):
     monkeypatch.setattr(BulletEngine, "__init__", raw_damping)
     static = run_check(DEFAULT_ROBOT, engines=("bullet",), n_states=STATES)
     rep = run_compare(CompareOptions(robot=DEFAULT_ROBOT, simulators=("reference", "bullet"), scenarios=("passive",), duration=0.5, out=tmp_path / "run", mcap=False, static_states=0, render=False))
-    b = rep["engines"]["bullet"]
-    assert not b["verdict"]["agrees"], b["verdict"]
-    assert b["lockstep_gap_rad"] > rep["tolerances"]["lockstep_gap_rad"]
-    DETECTED["bullet-default-damping"] = f"static check {'passed' if static.ok else 'failed'}; lock-step gap {b['lockstep_gap_rad']:.1e} rad, energy drift {b['energy']['passive_drift_max_J']}"
+    b = rep.engines["bullet"]
+    assert not b.verdict.agrees, b.verdict
+    assert b.lockstep_gap_rad > rep.tolerances.lockstep_gap_rad
+    print(f"bullet default damping: static check {'passed' if static.ok else 'failed'}; lock-step gap {b.lockstep_gap_rad:.1e} rad, energy drift {b.scenarios['passive'].energy.drift_max_J}")
 
 
 def _smallest_detected(make, start: float = 1e-3, stop: float = 1e-16) -> tuple[float | None, float | None]:
@@ -150,12 +146,3 @@ def test_smallest_detectable_errors(tmp_path):
     for k, (flagged, passed) in out.items():
         print(f"smallest detected: {k}: {flagged:g} flagged, {passed if passed is None else f'{passed:g}'} passes")
         assert flagged is not None and flagged <= 1e-6, (k, flagged)
-    DETECTED.update({f"threshold {k}": f"{v[0]:g}" for k, v in out.items()})
-
-
-def test_zz_detection_count():
-    mutants = [k for k in DETECTED if not k.startswith("threshold")]
-    print(f"mutants detected: {len(mutants)} of {len(FILE_MUTANTS) + 2}")
-    for k, v in DETECTED.items():
-        print(f"  {k}: {v}")
-    assert len(mutants) == len(FILE_MUTANTS) + 2

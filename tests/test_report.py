@@ -41,7 +41,8 @@ def test_render_writes_files(rendered):
     for p in paths:
         assert p.is_file() and p.stat().st_size > 0
     pngs = [p for p in paths if p.suffix == ".png"]
-    assert len(pngs) >= 5
+    # per scenario its joint angles; error and residual over both; the drift of the energy-conserving one; the 3-D snapshot
+    assert sorted(p.name for p in pngs) == sorted(["joint_angles_lq.png", "joint_angles_passive.png", "error_vs_reference.png", "energy_residual.png", "energy_drift_passive.png", "snapshot_3d_lq.png"])
     assert all(p.parent == run_dir / "plots" for p in pngs)
     assert all(p.read_bytes().startswith(b"\x89PNG\r\n\x1a\n") for p in pngs)
     # no leftover temporary files of the atomic writes
@@ -64,6 +65,9 @@ def test_html_content(rendered):
     ok_rows = [r for r in page.split("<tr") if "J&#x27;zz1" in r or "J'zz1" in r]
     assert ok_rows and not ok_rows[0].startswith(' class="bad"')
     assert "Open in Foxglove" in page
+    # numbers sit in right-aligned cells (which the stylesheet keeps from wrapping), tables scroll in their own box
+    assert '<td style="text-align:right">' in page and "white-space:nowrap" in page
+    assert page.count('<div class="table-box">') == page.count("<table>") > 5
 
 
 def test_markdown_summary(rendered):
@@ -75,8 +79,11 @@ def test_markdown_summary(rendered):
         assert f"| `{sim}` | ok |" in md
     zz2 = [line for line in md.splitlines() if "J'zz2" in line]
     assert zz2 and "differs" in zz2[0]
-    for name in ("figure4_lq_theta1_theta4.png", "error_vs_reference.png", "energy_residual.png", "passive_energy_drift.png", "pendulum_3d_lq.png"):
+    for name in ("joint_angles_lq.png", "error_vs_reference.png", "energy_residual.png", "energy_drift_passive.png", "snapshot_3d_lq.png"):
         assert f"](plots/{name})" in md
+    # each scenario says what it is expected to show, from its own record
+    assert "Expected: the closed loop should bring the state to the operating point" in md
+    assert "Expected: no input: the energy H should stay constant" in md
 
 
 def test_render_is_deterministic(rendered):
@@ -121,9 +128,11 @@ def test_unavailable_engine_is_shown(run_dir, tmp_path):
     render(d)
     page = (d / "report.html").read_text(encoding="utf-8")
     md = (d / "report.md").read_text(encoding="utf-8")
-    assert '<span class="bad">unavailable</span>' in page
+    assert "<strong>✗ unavailable</strong>" in page
     assert reason in page and reason in md
-    assert "| `dart` | **unavailable**" in md
+    assert "| `dart` | **✗ unavailable**" in md
+    dart_rows = [r for r in page.split("<tr") if r.split(">", 1)[-1].startswith("\n<td><code>dart</code>")]  # rows that start with the dart cell
+    assert len(dart_rows) >= 3 and all(r.startswith(' class="bad"') for r in dart_rows)  # summary and both scenarios
 
 
 def test_unloadable_description_skips_3d(run_dir, tmp_path):
@@ -132,6 +141,48 @@ def test_unloadable_description_skips_3d(run_dir, tmp_path):
     report["robot"]["description"] = str(tmp_path / "no-such-robot.toml")
     (d / "report.json").write_text(json.dumps(report))
     paths = render(d)
-    assert not (d / "plots" / "pendulum_3d_lq.png").exists()
+    assert not (d / "plots" / "snapshot_3d_lq.png").exists()
     assert "3-D snapshot skipped" in (d / "report.md").read_text(encoding="utf-8")
-    assert len([p for p in paths if p.suffix == ".png"]) == 4
+    assert len([p for p in paths if p.suffix == ".png"]) == 5
+
+
+def test_scenario_names_come_from_the_report(run_dir, tmp_path):
+    """Rename the scenarios: the sections and plots follow the report, nothing expects particular names."""
+    d = _copy(run_dir, tmp_path / "run")
+    report = json.loads((d / "report.json").read_text())
+    names = {"lq": "settle", "passive": "coast"}
+    report["config"]["scenarios"] = {names[k]: v for k, v in report["config"]["scenarios"].items()}
+    for e in report["engines"].values():
+        e["scenarios"] = {names[k]: v for k, v in e["scenarios"].items()}
+    (d / "report.json").write_text(json.dumps(report))
+    for old, new in names.items():
+        (d / old).rename(d / new)
+    paths = render(d)
+    assert sorted(p.name for p in paths if p.suffix == ".png") == sorted(["joint_angles_settle.png", "joint_angles_coast.png", "error_vs_reference.png", "energy_residual.png", "energy_drift_coast.png", "snapshot_3d_settle.png"])
+    md = (d / "report.md").read_text(encoding="utf-8")
+    assert "### settle" in md and "### coast" in md and "### lq" not in md
+
+
+def test_schema_1_report_renders(run_dir, tmp_path):
+    """A run folder whose report.json is schema 1 (the committed baseline) still renders."""
+    d = _copy(run_dir, tmp_path / "run")
+    shutil.copy(Path(__file__).resolve().parent.parent / "reports" / "baseline.json", d / "report.json")
+    render(d)
+    md = (d / "report.md").read_text(encoding="utf-8")
+    assert "| `mujoco` | ok | ✓ |" in md and "Report schema 2" in md
+
+
+def test_identification_page_uses_the_shared_template():
+    """identification.html is the shared page: the stylesheet, tables, a failure highlighted."""
+    from harness.identify_page import identification_markdown
+    from harness.page import STYLE, to_html
+
+    est = {"estimates": {"P1": 0.5, "P2": None}, "relative_error": {"P1": 1e-14, "P2": None}, "tolerance": 1e-9, "within_tolerance": False}
+    result = {"true_values": {"P1": 0.5, "P2": 0.0}, "derivation": {"P1": "m1*l1**2", "P2": "V2"}, "engines": {"e1": {"dynamic": est}},
+              "excitation": {"harmonics": 5, "f0_Hz": 0.1}, "condition_number": {"before": 100.0, "after": 9.0},
+              "negative_control": {"e1": {"dynamic": {"full_residual_norm": 1e-12, "drop_P1": {"residual_ratio": 1e6}}}}}
+    page = to_html("id", identification_markdown(result))
+    assert STYLE in page and "<table>" in page and "<code>drop_P1</code>" in page
+    assert "not identifiable" in page  # P2 has no estimate
+    rows = [r for r in page.split("<tr") if "declared tolerance" in r]
+    assert rows and rows[0].startswith(' class="bad"')  # outside its tolerance: highlighted

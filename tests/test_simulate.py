@@ -7,16 +7,18 @@ import pytest
 from engine_helpers import require_engine
 
 from harness.controller import design_lq
+from harness.engines.registry import ENGINES
+from harness.report_schema import Tolerances
 from harness.run_files import read_npz, write_run_files
-from harness.scenarios import load_scenarios
 from harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, run_engine, run_lockstep, run_reference, scheme_for
 
 
 @pytest.fixture(scope="module")
-def setup(pendulum_model, pendulum_desc):
+def setup(pendulum_model, pendulum_desc, pendulum_bundle):
     A, B = pendulum_model.linearization()
-    ctrl = design_lq(A, B, pendulum_model.op, pendulum_model.actuated, pendulum_model.key)
-    return pendulum_model, pendulum_desc, ctrl, load_scenarios(), RunConfig(dt=ctrl.dt, substeps=8)
+    w = pendulum_bundle.controller
+    ctrl = design_lq(A, B, pendulum_model.op, pendulum_model.actuated, pendulum_model.key, dt=w.dt, Q=w.Q, R=w.R)
+    return pendulum_model, pendulum_desc, ctrl, pendulum_bundle.scenarios, RunConfig(dt=ctrl.dt, substeps=8)
 
 
 @pytest.fixture(scope="module")
@@ -57,23 +59,18 @@ def test_reference_conserves_energy_when_passive(setup):
 
 @pytest.mark.parametrize(
     "engine,integrator",
-    [
-        pytest.param("mujoco", "euler", marks=pytest.mark.mujoco),
-        pytest.param("mujoco", "rk4", marks=pytest.mark.mujoco),
-        pytest.param("mujoco", "implicitfast", marks=pytest.mark.mujoco),
-        pytest.param("dart", None, marks=pytest.mark.dart),
-        pytest.param("bullet", None, marks=pytest.mark.bullet),
-    ],
+    [pytest.param(e.name, i.name, marks=getattr(pytest.mark, e.name)) for e in ENGINES for i in e.integrators if i.twin is not None],
 )
 def test_engine_stabilizes_and_matches_its_lockstep_twin(setup, reference_lq, engine, integrator):
     require_engine(engine)
     model, desc, ctrl, scen, _ = setup
-    cfg = RunConfig(dt=ctrl.dt, substeps=8, integrator=integrator)
+    cfg = RunConfig(dt=ctrl.dt, substeps=8, integrators={engine: integrator})
     run = run_engine(engine, desc, model, ctrl, scen["lq"], cfg)
     assert run.status == "ok", run.reason
     assert np.abs(run.trajectory.x[-1, :4] - model.op[:4]).max() < 1e-3
     twin = run_lockstep(model, ctrl, scen["lq"], cfg, scheme_for(run.info), name=f"lockstep-{engine}")
-    assert max_gap(run, twin) < 1e-9
+    # the verdict's declared tolerance (Drake's implicit Euler stops its Newton iteration at ~1e-9 rad)
+    assert max_gap(run, twin) < Tolerances().lockstep_gap_rad
     # the controller is called at exactly the same instants as the reference's
     assert np.array_equal(run.trajectory.t, reference_lq.trajectory.t)
     # and the engine reports its own energy, equal to the symbolic H on its states
@@ -87,7 +84,7 @@ def test_rk4_is_closer_to_the_reference_than_euler(setup, reference_lq):
     model, desc, ctrl, scen, _ = setup
     errs = {}
     for integ in ("euler", "rk4"):
-        run = run_engine("mujoco", desc, model, ctrl, scen["lq"], RunConfig(dt=ctrl.dt, substeps=8, integrator=integ))
+        run = run_engine("mujoco", desc, model, ctrl, scen["lq"], RunConfig(dt=ctrl.dt, substeps=8, integrators={"mujoco": integ}))
         errs[integ] = max_gap(run, reference_lq)
     assert errs["rk4"] < 1e-6 < errs["euler"]
 

@@ -1,5 +1,6 @@
-"""Physics-engine adapters (MuJoCo, DART, Bullet) behind one :class:`Engine` protocol.
+"""Physics-engine adapters behind one :class:`Engine` protocol.
 
+What xval knows about each engine is in :mod:`harness.engines.registry`.
 Importing this package never imports an engine: :func:`open_engine` imports
 the adapter on demand and turns a failed import into
 :class:`~symbolic.errors.EngineUnavailable` carrying the install command.
@@ -12,31 +13,27 @@ from pathlib import Path
 
 from harness.engines.base import BodyInertial, Engine, Setting
 from harness.engines.output_capture import quiet_known_notices
+from harness.engines.registry import ENGINE_NAMES, EngineSpec, engine_spec
 from symbolic.description import RobotDescription
 from symbolic.errors import EngineUnavailable
 
-ENGINES: tuple[str, ...] = ("mujoco", "dart", "bullet")
+#: Engine names in report order (see :data:`harness.engines.registry.ENGINES`).
+ENGINES: tuple[str, ...] = ENGINE_NAMES
 
-#: engine name -> (Python module of the engine, adapter module, adapter class, install command)
-_ADAPTERS: dict[str, tuple[str, str, str, str]] = {
-    "mujoco": ("mujoco", "harness.engines.mujoco", "MujocoEngine", "pip install mujoco"),
-    "dart": ("dartpy", "harness.engines.dart", "DartEngine", "pip install dartpy"),
-    "bullet": ("pybullet", "harness.engines.bullet", "BulletEngine", "pip install pybullet"),
-}
-
-__all__ = ["ENGINES", "BodyInertial", "Engine", "Setting", "available_engines", "default_model_path", "open_engine"]
+__all__ = ["ENGINES", "BodyInertial", "Engine", "EngineSpec", "Setting", "available_engines", "default_model_path", "engine_spec", "open_engine"]
 
 
 def _adapter_class(name: str) -> type:
-    if name not in _ADAPTERS:
-        raise ValueError(f"unknown engine {name!r}; expected one of {', '.join(ENGINES)}")
-    lib, module, cls, install = _ADAPTERS[name]
+    try:
+        spec = engine_spec(name)
+    except KeyError as exc:
+        raise ValueError(str(exc.args[0])) from None
     try:
         with quiet_known_notices():
-            importlib.import_module(lib)
+            importlib.import_module(spec.module)
     except Exception as exc:  # ImportError, or a broken binary raising OSError etc.
-        raise EngineUnavailable(name, f"import {lib} failed: {type(exc).__name__}: {exc}", install) from exc
-    return getattr(importlib.import_module(module), cls)
+        raise EngineUnavailable(name, f"import {spec.module} failed: {type(exc).__name__}: {exc}", spec.install) from exc
+    return spec.adapter_class()
 
 
 def open_engine(
@@ -58,9 +55,9 @@ def open_engine(
     timestep : float
         Engine step, s.
     integrator : str, optional
-        Engine-specific integrator name; None for the adapter's default.
+        One of the engine's integrator names in the registry; None for its default.
     model_path : str or Path, optional
-        The MJCF (MuJoCo) or URDF (DART, Bullet) file; default the committed
+        The model file in the engine's format; default the robot's committed
         ``mjcf/<robot>/<robot>.xml`` or ``urdf/<robot>/<robot>.urdf``.
 
     Raises
@@ -87,8 +84,7 @@ def available_engines() -> tuple[str, ...]:
 
 
 def default_model_path(engine: str, desc: RobotDescription) -> Path:
-    """The committed model file an engine loads for a description."""
-    from harness.export import model_paths
+    """The model file an engine loads for a description: committed, or generated into the cache."""
+    from harness.export.models import model_file
 
-    mjcf, urdf = model_paths(desc.name)
-    return mjcf if engine == "mujoco" else urdf
+    return model_file(desc, engine_spec(engine).model_format).path

@@ -16,6 +16,9 @@ Conventions
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol, TypedDict, runtime_checkable
 
 import numpy as np
@@ -96,6 +99,10 @@ class Engine(Protocol):
         """Per-link inertial data read back from the loaded model, keyed by link name."""
         ...
 
+    def step_jacobian(self, x0: np.ndarray, tau0: np.ndarray, columns: Sequence[int], eps_x: float, eps_u: float) -> "StepJacobian":
+        """Jacobians ``(Ad, Bd)`` of one engine step at ``(x0, tau0)``; ``Bd`` in ``tau[columns]``."""
+        ...
+
     def info(self) -> dict[str, Any]:
         """``name``, ``version``, ``integrator``, ``timestep`` (s), ``model_path`` and ``settings``.
 
@@ -115,3 +122,134 @@ def as_vector(x: Any, n: int, what: str) -> np.ndarray:
     if v.shape != (n,):
         raise ValueError(f"{what}: expected shape ({n},), got {np.shape(x)}")
     return v.copy()
+
+
+@dataclass(frozen=True)
+class StepJacobian:
+    """Jacobians of one engine step ``x' = step(x, tau)`` at a state.
+
+    ``Ad`` is (2n, 2n) with respect to ``x = [q, qd]``; ``Bd`` is (2n, k)
+    with respect to the ``k`` forces named by ``columns`` (joint indices).
+    ``method_A`` / ``method_B`` say how each was obtained; ``cross_check``
+    holds a second ``Ad`` by another route where the engine offers one.
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    method_A: str
+    method_B: str
+    cross_check: np.ndarray | None = None
+
+
+def central_differences(
+    step: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    tau0: np.ndarray,
+    columns: Sequence[int],
+    eps_x: float,
+    eps_u: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of a one-step map ``step(x, tau)`` in ``x`` and in ``tau[columns]``, by centred differences."""
+    n2 = len(x0)
+    Ad = np.empty((n2, n2))
+    for i in range(n2):
+        dx = np.zeros(n2)
+        dx[i] = eps_x
+        Ad[:, i] = (step(x0 + dx, tau0) - step(x0 - dx, tau0)) / (2 * eps_x)
+    Bd = np.empty((n2, len(columns)))
+    for c, j in enumerate(columns):
+        du = np.zeros(len(tau0))
+        du[j] = eps_u
+        Bd[:, c] = (step(x0, tau0 + du) - step(x0, tau0 - du)) / (2 * eps_u)
+    return Ad, Bd
+
+
+class EngineBase:
+    """Behaviour every adapter shares: the registry entry, settings, ``info()`` and the step Jacobian.
+
+    A subclass sets :attr:`name` (its registry name), fills :attr:`_settings`
+    through :meth:`_set_default` while it loads, and implements the
+    simulation and query methods of :class:`Engine`.
+    """
+
+    name: str = ""
+
+    def _init_common(self, desc: Any, timestep: float, integrator: str | None, model_path: str | Path | None) -> None:
+        """Record the description, step, integrator (checked against the registry) and model file.
+
+        ``model_path`` None: the robot's committed model in the engine's format,
+        or one generated from the description into the cache
+        (:func:`harness.export.models.model_file`); ``model_source`` says which.
+        """
+        from harness.engines.registry import engine_spec
+        from harness.export.models import model_file
+        from symbolic.errors import UsageError
+
+        self.spec = engine_spec(self.name)
+        if model_path is None:
+            mf = model_file(desc, self.spec.model_format)
+            model_path, self.model_source = mf.path, mf.source
+        else:
+            self.model_source = "given by the user"
+            if not Path(model_path).is_file():
+                from symbolic.errors import DescriptionError
+
+                raise DescriptionError(str(model_path), "(file)", "missing: no such file; check the path given for the model")
+        self.desc = desc
+        self.timestep = float(timestep)
+        if not (np.isfinite(self.timestep) and self.timestep > 0.0):
+            raise UsageError(f"{self.name}: the timestep must be a positive number of seconds, got {timestep!r}")
+        try:
+            self.integrator = self.spec.integrator(integrator).name
+        except KeyError as exc:
+            raise UsageError(f"{self.name}: {exc.args[0]}") from None
+        self.model_path = str(model_path)
+        self._settings: dict[str, Setting] = {}
+        self._stepped = False
+
+    def _set_default(self, key: str, value: Any, default: Any, why: str) -> None:
+        """Record a setting that differs from the engine's default (no-op when it does not)."""
+        if value != default:
+            self._settings[key] = {"value": value, "default": default, "why": why}
+
+    @property
+    def n(self) -> int:
+        """Number of joints (generalized coordinates)."""
+        return int(self.desc.n)
+
+    def info(self) -> dict[str, Any]:
+        """``name``, ``version``, ``integrator``, ``timestep`` (s), ``model_path`` and ``settings``."""
+        import importlib.metadata
+
+        return {
+            "name": self.name,
+            "version": importlib.metadata.version(self.spec.distribution),
+            "integrator": self.integrator,
+            "timestep": self.timestep,
+            "model_path": self.model_path,
+            "model_source": self.model_source,
+            "settings": {k: dict(v) for k, v in self._settings.items()},
+        }
+
+    def step_jacobian(self, x0: np.ndarray, tau0: np.ndarray, columns: Sequence[int], eps_x: float, eps_u: float) -> StepJacobian:
+        """Jacobians of one step at ``(x0, tau0)`` by centred differences of ``reset``, ``apply``, ``step(1)``, ``state``.
+
+        Leaves the adapter with ``tau0`` applied; the state is the last perturbed one.
+        """
+        n = self.n
+
+        def step(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            self.apply(tau)  # type: ignore[attr-defined]
+            self.reset(x[:n], x[n:])  # type: ignore[attr-defined]
+            self.step(1)  # type: ignore[attr-defined]
+            q, qd = self.state()  # type: ignore[attr-defined]
+            return np.concatenate([q, qd])
+
+        Ad, Bd = central_differences(step, np.asarray(x0, float), np.asarray(tau0, float), columns, eps_x, eps_u)
+        self.apply(tau0)  # type: ignore[attr-defined]
+        return StepJacobian(
+            Ad,
+            Bd,
+            f"centred differences of one adapter step (reset, apply, step(1), state), eps={eps_x:g}",
+            f"centred differences of one adapter step in the applied force, eps={eps_u:g}",
+        )

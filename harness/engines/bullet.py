@@ -25,24 +25,20 @@ with ``getDynamicsInfo``.  Integration is Bullet's semi-implicit Euler.
 
 from __future__ import annotations
 
-import importlib.metadata
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pybullet as p
 
-from harness.engines.base import BodyInertial, Setting, as_vector
-from harness.export import model_paths
+from harness.engines.base import BodyInertial, EngineBase, Setting, as_vector
 from symbolic.description import RobotDescription
-from symbolic.errors import DescriptionError, UsageError
+from symbolic.errors import DescriptionError
 
 _JOINT_TYPE = {"revolute": p.JOINT_REVOLUTE, "prismatic": p.JOINT_PRISMATIC}
 _DEFAULT_TIMESTEP = 1.0 / 240.0
 _DEFAULT_DAMPING = 0.04
 _DEFAULT_MAX_JOINT_VELOCITY = 100.0
 MAX_JOINT_VELOCITY = 1.0e4
-INTEGRATORS = ("semi-implicit-euler",)
 
 
 def _quat_to_mat(q: tuple[float, ...]) -> np.ndarray:
@@ -97,7 +93,7 @@ class _Client:
             self.cid = -1
 
 
-class BulletEngine:
+class BulletEngine(EngineBase):
     """Bullet simulation of one description.
 
     Parameters
@@ -107,7 +103,7 @@ class BulletEngine:
     timestep : float
         Step, s.
     integrator : str, optional
-        Only ``"semi-implicit-euler"``.
+        Only ``"euler"``, semi-implicit Euler (btMultiBody's only integrator).
     model_path : str or Path, optional
         URDF file; default the committed ``urdf/<robot>/<robot>.urdf``.
     raw_settings : iterable of str, optional
@@ -127,13 +123,8 @@ class BulletEngine:
         model_path: str | Path | None = None,
         raw_settings: frozenset[str] | set[str] | tuple[str, ...] = (),
     ) -> None:
-        self.desc = desc
+        self._init_common(desc, timestep, integrator, model_path)
         self._gravity = np.asarray(desc.gravity_values(), dtype=float)  # evaluated once: sympy is slow per call
-        self.timestep = float(timestep)
-        self.integrator = integrator or INTEGRATORS[0]
-        if self.integrator not in INTEGRATORS:
-            raise UsageError(f"bullet: unknown integrator {self.integrator!r}; Bullet has only {INTEGRATORS[0]!r}")
-        self.model_path = str(model_path if model_path is not None else model_paths(desc.name)[1])
         raw = frozenset(raw_settings)
         self._raw = raw
         g = np.array(desc.gravity_values(), dtype=float)
@@ -224,11 +215,6 @@ class BulletEngine:
             raise DescriptionError(self.model_path, "(joints)", "expected the movable joints in description order, without fixed joints between them")
         return out
 
-    @property
-    def n(self) -> int:
-        """Number of joints."""
-        return self.desc.n
-
     # ------------------------------------------------------------------ simulation
     def _set(self, client: _Client, q: np.ndarray, qd: np.ndarray) -> None:
         q = as_vector(q, self.n, "q")
@@ -318,17 +304,6 @@ class BulletEngine:
                 "inertia": R @ np.diag(d[2]) @ R.T,
             }
         return out
-
-    def info(self) -> dict[str, Any]:
-        """Engine name, version, integrator, timestep, model path and non-default settings."""
-        return {
-            "name": self.name,
-            "version": importlib.metadata.version("pybullet"),
-            "integrator": self.integrator,
-            "timestep": self.timestep,
-            "model_path": self.model_path,
-            "settings": {k: dict(v) for k, v in self._settings.items()},
-        }
 
     def close(self) -> None:
         """Disconnect both DIRECT clients."""

@@ -17,23 +17,20 @@ and the base): harmless, the zero inertia is what the description says.
 
 from __future__ import annotations
 
-import importlib.metadata
 from pathlib import Path
 from typing import Any
 
 import dartpy as dart
 import numpy as np
 
-from harness.engines.base import BodyInertial, Setting, as_vector
-from harness.export import model_paths
+from harness.engines.base import BodyInertial, EngineBase, as_vector
 from symbolic.description import RobotDescription
 from harness.engines.output_capture import quiet_known_notices
-from symbolic.errors import DescriptionError, UsageError
+from symbolic.errors import DescriptionError
 
 _JOINT_TYPE = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint"}
 _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 _DEFAULT_TIMESTEP = 0.001
-INTEGRATORS = ("semi-implicit-euler",)
 
 
 def load_skeleton(path: str, root: str = "fixed") -> Any:
@@ -52,7 +49,7 @@ def load_skeleton(path: str, root: str = "fixed") -> Any:
     return skel
 
 
-class DartEngine:
+class DartEngine(EngineBase):
     """DART simulation of one description.
 
     Parameters
@@ -62,7 +59,7 @@ class DartEngine:
     timestep : float
         Step, s.
     integrator : str, optional
-        Only ``"semi-implicit-euler"`` (DART's only integrator).
+        Only ``"euler"``, semi-implicit Euler (DART's only integrator).
     model_path : str or Path, optional
         URDF file; default the committed ``urdf/<robot>/<robot>.urdf``.
     """
@@ -77,33 +74,12 @@ class DartEngine:
         integrator: str | None = None,
         model_path: str | Path | None = None,
     ) -> None:
-        self.desc = desc
-        self.timestep = float(timestep)
-        self.integrator = integrator or INTEGRATORS[0]
-        if self.integrator not in INTEGRATORS:
-            raise UsageError(f"dart: unknown integrator {self.integrator!r}; DART has only {INTEGRATORS[0]!r}")
-        self.model_path = str(model_path if model_path is not None else model_paths(desc.name)[1])
-        self._settings: dict[str, Setting] = {
-            "root_joint": {
-                "value": "FIXED",
-                "default": "FLOATING",
-                "why": "the default root is a 6-DOF free joint: the arm would fall and M would be 10x10",
-            },
-            "step.resetCommand": {
-                "value": False,
-                "default": True,
-                "why": "World.step() clears joint forces after each step; the applied force must hold",
-            },
-        }
+        self._init_common(desc, timestep, integrator, model_path)
+        self._set_default("root_joint", "FIXED", "FLOATING", "the default root is a 6-DOF free joint: the arm would fall and M would be 10x10")
+        self._set_default("step.resetCommand", False, True, "World.step() clears joint forces after each step; the applied force must hold")
         g = np.array(desc.gravity_values(), dtype=float)
-        if tuple(g) != _DEFAULT_GRAVITY:
-            self._settings["gravity"] = {"value": g.tolist(), "default": list(_DEFAULT_GRAVITY), "why": "from the description"}
-        if self.timestep != _DEFAULT_TIMESTEP:
-            self._settings["timestep"] = {
-                "value": self.timestep,
-                "default": _DEFAULT_TIMESTEP,
-                "why": "the scenario's engine step; every engine uses the same one",
-            }
+        self._set_default("gravity", g.tolist(), list(_DEFAULT_GRAVITY), "from the description")
+        self._set_default("timestep", self.timestep, _DEFAULT_TIMESTEP, "the scenario's engine step; every engine uses the same one")
         self.skel = load_skeleton(self.model_path)
         self._scratch = load_skeleton(self.model_path)  # answers queries without touching the world
         self._joints = self._map_joints(self.skel)
@@ -136,11 +112,6 @@ class DartEngine:
             extra = [x for x in extra if x not in known]
             raise DescriptionError(self.model_path, f"joint {extra[0] if extra else '?'}", "unknown joint: not in the description")
         return joints
-
-    @property
-    def n(self) -> int:
-        """Number of joints."""
-        return self.desc.n
 
     # ------------------------------------------------------------------ simulation
     def _set(self, skel: Any, dofs: np.ndarray, q: np.ndarray, qd: np.ndarray) -> None:
@@ -226,17 +197,6 @@ class DartEngine:
                 "inertia": np.asarray(inertia.getMoment(), dtype=float).copy(),
             }
         return out
-
-    def info(self) -> dict[str, Any]:
-        """Engine name, version, integrator, timestep, model path and non-default settings."""
-        return {
-            "name": self.name,
-            "version": importlib.metadata.version("dartpy"),
-            "integrator": self.integrator,
-            "timestep": self.timestep,
-            "model_path": self.model_path,
-            "settings": {k: dict(v) for k, v in self._settings.items()},
-        }
 
     def close(self) -> None:
         """Remove the skeleton from the world and drop references."""

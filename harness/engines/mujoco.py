@@ -10,21 +10,28 @@ Settings (all in code, each listed in ``info()["settings"]``):
   MuJoCo's default (0, 0, -9.81).
 
 The applied force goes to ``qfrc_applied``, which MuJoCo keeps between steps.
+
+MuJoCo's warnings ("Nan, Inf or huge value in QACC ...") go through a user
+warning handler installed on import: each is kept by the engine whose call
+raised it and listed in its ``info()["warnings"]`` (so in the run's report),
+instead of being printed and appended to ``MUJOCO_LOG.TXT`` in the current
+directory.  A warning outside any engine's call goes to this module's logger.
 """
 
 from __future__ import annotations
 
-import importlib.metadata
+import logging
+import threading
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from harness.engines.base import BodyInertial, Setting, as_vector
-from harness.export import model_paths, write_mjcf
+from harness.engines.base import BodyInertial, EngineBase, StepJacobian, as_vector
 from symbolic.description import RobotDescription
-from symbolic.errors import DescriptionError, UsageError
+from symbolic.errors import DescriptionError
 
 INTEGRATORS: dict[str, int] = {
     "euler": int(mujoco.mjtIntegrator.mjINT_EULER),
@@ -35,6 +42,41 @@ INTEGRATORS: dict[str, int] = {
 _JOINT_TYPE = {"revolute": int(mujoco.mjtJoint.mjJNT_HINGE), "prismatic": int(mujoco.mjtJoint.mjJNT_SLIDE)}
 _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 _DEFAULT_TIMESTEP = 0.002
+#: Warnings one engine keeps (MuJoCo warns once per kind until a reset, so a run holds a few).
+MAX_WARNINGS = 100
+
+_LOG = logging.getLogger(__name__)
+_SINK = threading.local()  # .current: the list of the engine whose MuJoCo call is running
+
+
+def _on_warning(msg: str) -> None:
+    """MuJoCo's user warning handler: the message to the running engine, else to the logger."""
+    sink = getattr(_SINK, "current", None)
+    if sink is None:
+        _LOG.warning("MuJoCo: %s", msg)
+    elif len(sink) < MAX_WARNINGS:
+        sink.append(str(msg))
+
+
+# Without a handler MuJoCo prints each warning and appends it to MUJOCO_LOG.TXT
+# in the current directory (mju_writeLog); with one it does neither.
+mujoco.set_mju_user_warning(_on_warning)
+
+
+class _Collecting:
+    """Context: MuJoCo warnings raised inside go to ``sink`` (this thread only)."""
+
+    __slots__ = ("sink", "prev")
+
+    def __init__(self, sink: list[str]) -> None:
+        self.sink = sink
+
+    def __enter__(self) -> None:
+        self.prev = getattr(_SINK, "current", None)
+        _SINK.current = self.sink
+
+    def __exit__(self, *exc: object) -> None:
+        _SINK.current = self.prev
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:
@@ -44,7 +86,7 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     return R.reshape(3, 3)
 
 
-class MujocoEngine:
+class MujocoEngine(EngineBase):
     """MuJoCo simulation of one description.
 
     Parameters
@@ -70,55 +112,32 @@ class MujocoEngine:
         integrator: str | None = None,
         model_path: str | Path | None = None,
     ) -> None:
-        self.desc = desc
-        self.timestep = float(timestep)
-        self.integrator = integrator or "euler"
-        if self.integrator not in INTEGRATORS:
-            raise UsageError(f"mujoco: unknown integrator {self.integrator!r}; expected one of {', '.join(INTEGRATORS)}")
-        path = Path(model_path) if model_path is not None else model_paths(desc.name)[0]
-        if model_path is None and not path.exists():
-            self.model_path = "<generated from the description>"
-            self.model = mujoco.MjModel.from_xml_string(write_mjcf(desc))
-        else:
-            self.model_path = str(path)
-            try:
-                self.model = mujoco.MjModel.from_xml_path(str(path))
-            except ValueError as exc:
-                raise DescriptionError(str(path), "(file)", f"MuJoCo cannot load it: {exc}") from None
+        self._init_common(desc, timestep, integrator, model_path)
+        self.warnings: list[str] = []  # MuJoCo's warnings raised by this engine's calls, in order
+        self._collect = _Collecting(self.warnings)
+        try:
+            with self._collect:
+                self.model = mujoco.MjModel.from_xml_path(self.model_path)
+        except ValueError as exc:
+            raise DescriptionError(self.model_path, "(file)", f"MuJoCo cannot load it: {exc}") from None
         m = self.model
-        self._settings: dict[str, Setting] = {}
         # Step size: the caller's, not the file's or MuJoCo's default.
         m.opt.timestep = self.timestep
-        if self.timestep != _DEFAULT_TIMESTEP:
-            self._settings["timestep"] = {
-                "value": self.timestep,
-                "default": _DEFAULT_TIMESTEP,
-                "why": "the scenario's engine step; every engine uses the same one",
-            }
+        self._set_default("timestep", self.timestep, _DEFAULT_TIMESTEP, "the scenario's engine step; every engine uses the same one")
         m.opt.integrator = INTEGRATORS[self.integrator]
-        if self.integrator != "euler":
-            self._settings["integrator"] = {
-                "value": self.integrator,
-                "default": "euler",
-                "why": "chosen by the caller",
-            }
+        self._set_default("integrator", self.integrator, "euler", "chosen by the caller")
         # Energy is only computed with the enable flag; otherwise d.energy stays 0.
         m.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_ENERGY)
-        self._settings["enable.energy"] = {
-            "value": True,
-            "default": False,
-            "why": "d.energy (T, U) is computed only with mjENBL_ENERGY; it stays zero otherwise",
-        }
+        self._set_default("enable.energy", True, False, "d.energy (T, U) is computed only with mjENBL_ENERGY; it stays zero otherwise")
         g = tuple(float(x) for x in desc.gravity_values())
         m.opt.gravity[:] = g
-        if g != _DEFAULT_GRAVITY:
-            self._settings["gravity"] = {"value": list(g), "default": list(_DEFAULT_GRAVITY), "why": "from the description"}
+        self._set_default("gravity", list(g), list(_DEFAULT_GRAVITY), "from the description")
         self._map_joints()
         self.data = mujoco.MjData(m)
         self._scratch = mujoco.MjData(m)  # answers mass_matrix/bias/energy without touching self.data
         self._tau = np.zeros(self.n)
-        self._stepped = False
-        mujoco.mj_forward(m, self.data)
+        with self._collect:
+            mujoco.mj_forward(m, self.data)
 
     # ------------------------------------------------------------------ setup
     def _map_joints(self) -> None:
@@ -146,11 +165,6 @@ class MujocoEngine:
         self._dadr = np.array(dadr)
         self._jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j.name) for j in self.desc.joints]
 
-    @property
-    def n(self) -> int:
-        """Number of joints."""
-        return self.desc.n
-
     # ------------------------------------------------------------------ simulation
     def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
         """Set the state (rad, m, rad/s, m/s); the applied force is kept."""
@@ -159,7 +173,8 @@ class MujocoEngine:
         d.qpos[self._qadr] = as_vector(q, self.n, "q")
         d.qvel[self._dadr] = as_vector(qd, self.n, "qd")
         d.qfrc_applied[self._dadr] = self._tau
-        mujoco.mj_forward(self.model, d)
+        with self._collect:
+            mujoco.mj_forward(self.model, d)
         self._stepped = False
 
     def apply(self, tau: np.ndarray) -> None:
@@ -169,8 +184,9 @@ class MujocoEngine:
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps of ``timestep`` s."""
-        for _ in range(int(n)):
-            mujoco.mj_step(self.model, self.data)
+        with self._collect:
+            for _ in range(int(n)):
+                mujoco.mj_step(self.model, self.data)
         self._stepped = True
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +216,8 @@ class MujocoEngine:
         s.qvel[self._dadr] = as_vector(qd, self.n, "qd")
         if tau is not None:
             s.qfrc_applied[self._dadr] = as_vector(tau, self.n, "tau")
-        mujoco.mj_forward(self.model, s)
+        with self._collect:
+            mujoco.mj_forward(self.model, s)
         return s
 
     @property
@@ -258,15 +275,37 @@ class MujocoEngine:
         return out
 
     def info(self) -> dict[str, Any]:
-        """Engine name, version, integrator, timestep, model path and non-default settings."""
-        return {
-            "name": self.name,
-            "version": importlib.metadata.version("mujoco"),
-            "integrator": self.integrator,
-            "timestep": self.timestep,
-            "model_path": self.model_path,
-            "settings": {k: dict(v) for k, v in self._settings.items()},
-        }
+        """The shared ``info()`` plus MuJoCo's warnings so far."""
+        out = super().info()
+        out["warnings"] = list(self.warnings)
+        return out
+
+    def step_jacobian(self, x0: np.ndarray, tau0: np.ndarray, columns: Sequence[int], eps_x: float, eps_u: float) -> StepJacobian:
+        """``A`` from ``mjd_transitionFD`` (centred) where MuJoCo supports the integrator, ``B`` by centred differences.
+
+        ``mjd_transitionFD`` gives ``B`` with respect to ``ctrl`` only, and a
+        model without actuators has none, so ``B`` (with respect to
+        ``qfrc_applied``, the force every engine takes) comes from centred
+        differences of one step.  MuJoCo 4.0 refuses RK4 there; ``A`` is then
+        the differences too.  The differences' ``A`` is kept as a cross-check.
+        """
+        fd = super().step_jacobian(x0, tau0, columns, eps_x, eps_u)
+        m = self.model
+        if self.integrator == "rk4" or m.nq != m.nv:
+            why = "MuJoCo does not support RK4 in mjd_transitionFD" if self.integrator == "rk4" else "nq != nv"
+            return StepJacobian(fd.Ad, fd.Bd, fd.method_A + f" ({why})", fd.method_B)
+        n = self.n
+        d = mujoco.MjData(m)
+        d.qpos[self._qadr] = np.asarray(x0, float)[:n]
+        d.qvel[self._dadr] = np.asarray(x0, float)[n:]
+        d.qfrc_applied[self._dadr] = np.asarray(tau0, float)
+        nx = 2 * m.nv + m.na
+        A_full = np.zeros((nx, nx))
+        with self._collect:
+            mujoco.mj_forward(m, d)
+            mujoco.mjd_transitionFD(m, d, eps_x, True, A_full, None, None, None)
+        idx = np.concatenate([self._dadr, m.nv + self._dadr])  # tangent position index = dof index for hinge/slide
+        return StepJacobian(A_full[np.ix_(idx, idx)], fd.Bd, f"mujoco.mjd_transitionFD(eps={eps_x:g}, centred)", fd.method_B, cross_check=fd.Ad)
 
     def close(self) -> None:
         """Drop the model and data."""

@@ -21,6 +21,10 @@ Choices that decide whether engines agree
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
 from harness.export._format import num, nums, source_name
 from harness.export.dh import is_massless, joint_xyz_rpy
 from symbolic.description import RobotDescription
@@ -32,6 +36,26 @@ _PRISMATIC_LIMIT = 1.0e6
 _VISUAL_RADIUS = 0.02
 
 
+def _principal(J: np.ndarray) -> tuple[tuple[float, float, float], np.ndarray]:
+    """``(rpy, principal moments)`` of an inertia tensor about its centre of mass (rad, kg m^2).
+
+    A diagonal tensor is written as is (rpy 0).  A tensor with products of
+    inertia is written in its principal axes (numpy's ``eigh``, ~1e-16):
+    Bullet diagonalizes a full tensor itself with a Jacobi iteration that
+    stops at ~5e-10 relative, which the static check sees.
+    """
+    if J[0, 1] == 0.0 and J[0, 2] == 0.0 and J[1, 2] == 0.0:
+        return (0.0, 0.0, 0.0), np.diag(J).copy()
+    w, V = np.linalg.eigh(J)
+    if np.linalg.det(V) < 0:
+        V[:, 0] = -V[:, 0]
+    # V = Rz(yaw) Ry(pitch) Rx(roll): the principal axes in link axes
+    pitch = math.atan2(-V[2, 0], math.hypot(V[0, 0], V[1, 0]))
+    roll = math.atan2(V[2, 1], V[2, 2])
+    yaw = math.atan2(V[1, 0], V[0, 0])
+    return (roll, pitch, yaw), w
+
+
 def _link_lines(desc: RobotDescription, i: int) -> list[str]:
     """The ``<link>`` element of link ``i`` (0-based)."""
     link = desc.links[i]
@@ -40,12 +64,12 @@ def _link_lines(desc: RobotDescription, i: int) -> list[str]:
     lines = [f'  <link name="{link.name}">']
     if is_massless(desc, i):
         lines.append("    <!-- virtual, massless link: explicit zero inertial (no inertial means 1 kg in DART/Bullet) -->")
+    rpy, w = _principal(np.asarray(J, dtype=float))
     lines += [
         "    <inertial>",
-        f'      <origin xyz="{nums(com)}" rpy="0.0 0.0 0.0"/>',
+        f'      <origin xyz="{nums(com)}" rpy="{nums(rpy)}"/>',
         f'      <mass value="{num(desc.link_mass(i))}"/>',
-        f'      <inertia ixx="{num(J[0, 0])}" ixy="{num(J[0, 1])}" ixz="{num(J[0, 2])}" '
-        f'iyy="{num(J[1, 1])}" iyz="{num(J[1, 2])}" izz="{num(J[2, 2])}"/>',
+        f'      <inertia ixx="{num(w[0])}" ixy="0.0" ixz="0.0" iyy="{num(w[1])}" iyz="0.0" izz="{num(w[2])}"/>',
         "    </inertial>",
     ]
     if not is_massless(desc, i):

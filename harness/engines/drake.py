@@ -1,0 +1,355 @@
+"""Drake adapter (pydrake 1.51): ``MultibodyPlant`` from the URDF, stepped by Drake's ``Simulator``.
+
+Integrators (``integrator=``), each Drake's own:
+
+* ``"rk3"`` (default, Drake's default): ``RungeKutta3Integrator``, error
+  controlled, on a continuous plant (``time_step = 0``).  No lock-step twin:
+  it is compared against the reference, with its target accuracy recorded.
+* ``"rk2"``: ``RungeKutta2Integrator``, fixed step ``h``: explicit
+  trapezoid (Heun), ``x1 = x0 + h/2 (f(x0) + f(x0 + h f(x0)))``
+  (Butcher tableau 0 | ; 1 | 1 ; 1/2 1/2 in runge_kutta2_integrator.h).
+* ``"semi-explicit-euler"``: ``SemiExplicitEulerIntegrator``, fixed step:
+  ``v += h vdot(q, v); q += h v`` (symplectic Euler, which this project calls
+  semi-implicit Euler).
+* ``"implicit-euler"``: ``ImplicitEulerIntegrator``, fixed step.  With its
+  default error estimation (``use_implicit_trapezoid_error_estimation`` off,
+  not settable from Python) Drake takes one backward-Euler step of ``h`` for
+  the error estimate and *propagates two backward-Euler steps of h/2*
+  (``AttemptStepPaired`` in implicit_euler_integrator.cc).  Its Newton
+  iteration stops at a tolerance set by the target accuracy, even in fixed-step
+  mode, so the accuracy is tightened (below).
+* ``"discrete"``: a discrete plant (``time_step = h``).  With no contact and no
+  joint damping its SAP step (Drake's default solver, ``lagged`` contact
+  approximation) is ``v1 = v0 + h M(q0)^-1 (tau - C(q0, v0) v0 + tau_g(q0))``,
+  ``q1 = q0 + h v1``: semi-implicit Euler.  SAP treats joint damping
+  implicitly (``- h D v1``), so with damping it is no longer that scheme
+  (6.4e-3 rad off the semi-implicit twin in 1 s on the damped RPR test arm).
+
+Settings that differ from Drake's defaults are set in code and listed in
+``info()["settings"]``: strict parsing (default: warn and load a substitute
+for an invalid inertia), the base welded to the world (default: a floating
+base), gravity from the description (default (0, 0, -9.81)), ``time_step``
+(``MultibodyPlantConfig`` default 0.001 s), the integrator, fixed-step mode,
+the maximum step size and the target accuracy (``SimulatorConfig`` defaults
+runge_kutta3, error control on, 0.1 s, 1e-4).
+
+Torque enters through ``get_applied_generalized_force_input_port()`` (the
+URDF has no transmissions, so the plant has no actuation port to feed).  The
+static queries (``mass_matrix``, ``bias``, ``energy``, ``forward_acceleration``)
+run on a scratch context (of a second, continuous plant loaded from the same
+file when the simulated plant is discrete), so they never touch the
+simulation and always answer the continuous dynamics.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JointIndex
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+
+from harness.engines.base import BodyInertial, EngineBase, Setting, as_vector
+from harness.export.urdf import BASE_LINK
+from symbolic.description import RobotDescription
+from symbolic.errors import DescriptionError
+
+#: Integrator name -> Drake integration scheme (``GetIntegrationSchemes()``), None for the discrete plant.
+INTEGRATORS: dict[str, str | None] = {
+    "rk3": "runge_kutta3",
+    "rk2": "runge_kutta2",
+    "semi-explicit-euler": "semi_explicit_euler",
+    "implicit-euler": "implicit_euler",
+    "discrete": None,
+}
+FIXED_STEP: frozenset[str] = frozenset({"rk2", "semi-explicit-euler", "implicit-euler"})
+_JOINT_TYPE = {"revolute": "revolute", "prismatic": "prismatic"}
+_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+_DEFAULT_TIME_STEP = 0.001  # MultibodyPlantConfig().time_step, s
+_DEFAULT_SCHEME = "runge_kutta3"  # SimulatorConfig() defaults
+_DEFAULT_MAX_STEP = 0.1
+_DEFAULT_ACCURACY = 1.0e-4
+#: Target accuracy of the error-controlled RK3.  Measured on the 2 s passive
+#: run at h = 8.4 ms: max |q - q_ref| 8.8e-4 rad at Drake's default 1e-4,
+#: 1.5e-5 at 1e-6, 1.6e-7 at 1e-8, 1.6e-9 at 1e-10 (about 16 x the accuracy).
+RK3_ACCURACY = 1.0e-8
+#: Newton tolerance of the implicit Euler, through its accuracy setting: at the
+#: integrator's own 0.1 the two-half-step result is ~1e-5 rad off the exact
+#: backward-Euler root; at 1e-12 the lock-step gap is < 1e-10 rad.
+IMPLICIT_ACCURACY = 1.0e-12
+
+
+def _load_plant(path: str, time_step: float, gravity: np.ndarray) -> MultibodyPlant:
+    """Parse the URDF into a finalized plant with its base welded to the world."""
+    plant = MultibodyPlant(time_step)
+    parser = Parser(plant)
+    # Without strict parsing Drake only warns about an inertia it finds invalid
+    # and loads a substitute of its own (mass 2 kg read back as 1.9999999999999991
+    # with another inertia): a model Drake would alter is refused instead.
+    parser.SetStrictParsing()
+    try:
+        parser.AddModels(path)
+        base = plant.GetBodyByName(BASE_LINK) if plant.HasBodyNamed(BASE_LINK) else None
+        if base is None:
+            raise DescriptionError(path, f"link {BASE_LINK}", f"a root link named {BASE_LINK!r} (the D-H frame 0) to weld to the world")
+        plant.WeldFrames(plant.world_frame(), base.body_frame())
+        plant.mutable_gravity_field().set_gravity_vector(gravity)
+        plant.Finalize()
+    except DescriptionError:
+        raise
+    except RuntimeError as exc:  # Drake's parser and Finalize() report through RuntimeError
+        reason = " ".join(str(exc).split())
+        raise DescriptionError(path, "(file)", f"Drake cannot load it: {reason}") from None
+    return plant
+
+
+class DrakeEngine(EngineBase):
+    """Drake simulation of one description.
+
+    Parameters
+    ----------
+    desc : RobotDescription
+        The robot; its joints are found in the URDF by name.
+    timestep : float
+        Engine step ``h``, s: the fixed step of the fixed-step integrators,
+        the discrete plant's ``time_step``, and the interval at which the
+        error-controlled RK3 is stopped.
+    integrator : str, optional
+        One of :data:`INTEGRATORS`; default ``"rk3"`` (Drake's default).
+    model_path : str or Path, optional
+        URDF file; default the committed ``urdf/<robot>/<robot>.urdf``.
+    """
+
+    name = "drake"
+
+    def __init__(
+        self,
+        desc: RobotDescription,
+        *,
+        timestep: float,
+        integrator: str | None = None,
+        model_path: str | Path | None = None,
+    ) -> None:
+        self._init_common(desc, timestep, integrator, model_path)
+        if not Path(self.model_path).is_file():
+            raise DescriptionError(self.model_path, "(file)", "an existing URDF file")
+        g = np.asarray(desc.gravity_values(), dtype=float)
+        discrete = self.integrator == "discrete"
+        self.plant = _load_plant(self.model_path, self.timestep if discrete else 0.0, g)
+        # the scratch plant is always continuous: queries answer the continuous dynamics
+        self._qplant = self.plant if not discrete else _load_plant(self.model_path, 0.0, g)
+        self._qidx, self._vidx = self._map_joints(self.plant)
+        self._qidx_s, self._vidx_s = self._map_joints(self._qplant)
+        self._joints_s = [self._qplant.GetJointByName(j.name) for j in desc.joints]
+        self._nq, self._nv = self.plant.num_positions(), self.plant.num_velocities()
+        self._settings = self._describe_settings(g, discrete)
+
+        self.simulator = Simulator(self.plant)
+        self.context = self.simulator.get_mutable_context()
+        self._force_port = self.plant.get_applied_generalized_force_input_port()
+        self._tau = np.zeros(self.n)
+        # kept and written in place: a fresh FixValue per apply costs ~14 us, the in-place write ~2 us
+        self._force = self._force_port.FixValue(self.context, np.zeros(self._nv))
+        scheme = INTEGRATORS[self.integrator]
+        if scheme is not None:
+            integ = ResetIntegratorFromFlags(self.simulator, scheme, self.timestep)
+            if self.integrator in FIXED_STEP:
+                integ.set_fixed_step_mode(True)  # exactly one step of h per engine step
+            if self.integrator == "rk3":
+                integ.set_target_accuracy(RK3_ACCURACY)
+            elif self.integrator == "implicit-euler":
+                integ.set_target_accuracy(IMPLICIT_ACCURACY)
+            self._integ = integ
+
+        self._scratch = self._qplant.CreateDefaultContext()
+        self._force_port_s = self._qplant.get_applied_generalized_force_input_port()
+        self._force_s = self._force_port_s.FixValue(self._scratch, np.zeros(self._nv))
+        self._acc_port = self._qplant.get_generalized_acceleration_output_port()
+        self._k = 0  # engine steps since the last reset; the context time is k h
+        self._last_start: np.ndarray | None = None
+        self.simulator.Initialize()
+
+    # ------------------------------------------------------------------ setup
+    def _map_joints(self, plant: MultibodyPlant) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity indices of each description joint (by name); types and extras checked."""
+        qidx, vidx = [], []
+        for j in self.desc.joints:
+            if not plant.HasJointNamed(j.name):
+                raise DescriptionError(self.model_path, f"joint {j.name}", f"the description's joint {j.name!r} is missing from the model")
+            jj = plant.GetJointByName(j.name)
+            if jj.type_name() != _JOINT_TYPE[j.kind] or jj.num_velocities() != 1:
+                raise DescriptionError(self.model_path, f"joint {j.name}", f"expected a {j.kind} joint, got Drake joint type {jj.type_name()!r}")
+            qidx.append(jj.position_start())
+            vidx.append(jj.velocity_start())
+        known = {j.name for j in self.desc.joints}
+        extra = sorted(
+            plant.get_joint(JointIndex(k)).name()
+            for k in range(plant.num_joints())
+            if plant.get_joint(JointIndex(k)).num_velocities() > 0 and plant.get_joint(JointIndex(k)).name() not in known
+        )
+        if extra or plant.num_velocities() != self.desc.n:
+            raise DescriptionError(self.model_path, f"joint {extra[0] if extra else '?'}", "unknown joint: not in the description")
+        return np.array(qidx), np.array(vidx)
+
+    def _describe_settings(self, g: np.ndarray, discrete: bool) -> dict[str, Setting]:
+        s: dict[str, Setting] = {
+            "Parser.SetStrictParsing": {
+                "value": True,
+                "default": False,
+                "why": "by default Drake warns about an invalid inertia and loads a substitute; such a model is refused instead",
+            },
+            "WeldFrames(world, base)": {
+                "value": True,
+                "default": False,
+                "why": "an unwelded root link is a free (quaternion floating) body: the arm would fall",
+            },
+            "time_step": {
+                "value": self.timestep if discrete else 0.0,
+                "default": _DEFAULT_TIME_STEP,
+                "why": "the discrete plant steps at the engine step" if discrete else "a continuous plant, advanced by the Simulator's integrator",
+            },
+        }
+        if tuple(g) != _DEFAULT_GRAVITY:
+            s["gravity"] = {"value": g.tolist(), "default": list(_DEFAULT_GRAVITY), "why": "from the description"}
+        if discrete:
+            return s
+        scheme = INTEGRATORS[self.integrator]
+        if scheme != _DEFAULT_SCHEME:
+            s["integration_scheme"] = {"value": scheme, "default": _DEFAULT_SCHEME, "why": "chosen by the caller"}
+        s["max_step_size"] = {
+            "value": self.timestep,
+            "default": _DEFAULT_MAX_STEP,
+            "why": "the engine step (the fixed step for fixed-step integrators; an upper bound for RK3)",
+        }
+        if self.integrator in FIXED_STEP:
+            s["fixed_step_mode"] = {"value": True, "default": False, "why": "one step of exactly h per engine step, for the lock-step twin"}
+        if self.integrator == "rk3":
+            s["accuracy"] = {
+                "value": RK3_ACCURACY,
+                "default": _DEFAULT_ACCURACY,
+                "why": "compared against the reference: the default left 8.8e-4 rad on the passive run, 1e-8 leaves 1.6e-7 rad",
+            }
+        elif self.integrator == "implicit-euler":
+            s["accuracy"] = {
+                "value": IMPLICIT_ACCURACY,
+                "default": _DEFAULT_ACCURACY,
+                "why": "sets the Newton tolerance even in fixed-step mode; looser leaves the step ~1e-5 rad off the backward-Euler root",
+            }
+        return s
+
+    # ------------------------------------------------------------------ simulation
+    def _x(self, qidx: np.ndarray, vidx: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        x = np.zeros(self._nq + self._nv)
+        x[qidx] = as_vector(q, self.n, "q")
+        x[self._nq + vidx] = as_vector(qd, self.n, "qd")
+        return x
+
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Set the state (rad, m, rad/s, m/s) at time 0; the applied force is kept."""
+        x = self._x(self._qidx, self._vidx, q, qd)
+        self.context.SetTime(0.0)
+        self.plant.SetPositionsAndVelocities(self.context, x)
+        self._k = 0
+        self._last_start = None
+        self.simulator.Initialize()  # drops the integrator's cached derivatives and step-size guess
+
+    def apply(self, tau: np.ndarray) -> None:
+        """Set the generalized force (N m, N), held until changed."""
+        self._tau = as_vector(tau, self.n, "tau")
+        full = np.zeros(self._nv)
+        full[self._vidx] = self._tau
+        self._force.GetMutableData().get_mutable_value().SetFromVector(full)  # marks the input changed
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps of ``timestep`` s (``Simulator.AdvanceTo`` to the next multiples of h)."""
+        n = int(n)
+        if n <= 0:
+            return
+        h = self.timestep
+        for _ in range(n - 1):
+            self._k += 1
+            self.simulator.AdvanceTo(self._k * h)
+        self._last_start = self.plant.GetPositionsAndVelocities(self.context).copy()
+        self._last_tau = self._tau.copy()
+        self._k += 1
+        self.simulator.AdvanceTo(self._k * h)
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of ``(q, qd)``."""
+        x = self.plant.GetPositionsAndVelocities(self.context)
+        return x[self._qidx].copy(), x[self._nq + self._vidx].copy()
+
+    def acceleration(self) -> np.ndarray | None:
+        """``qdd`` of the last step at the state it started from, or None before a step.
+
+        Continuous plant: the generalized-acceleration output port of Drake's
+        forward dynamics at that state and force.  Discrete plant: the step's
+        ``(v1 - v0) / h``, which is what its output port reports.
+        """
+        if self._last_start is None:
+            return None
+        x0 = self._last_start
+        if self.integrator == "discrete":
+            v1 = self.plant.GetVelocities(self.context)
+            return ((v1 - x0[self._nq :]) / self.timestep)[self._vidx].copy()
+        return self.forward_acceleration(x0[self._qidx], x0[self._nq + self._vidx], self._last_tau)
+
+    # ------------------------------------------------------------------ queries (scratch context)
+    def _set_scratch(self, q: np.ndarray, qd: np.ndarray) -> Any:
+        self._qplant.SetPositionsAndVelocities(self._scratch, self._x(self._qidx_s, self._vidx_s, q, qd))
+        return self._scratch
+
+    def forward_acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray | None:
+        """Drake's generalized-acceleration output port at ``(q, qd)`` with force ``tau``, (n,)."""
+        ctx = self._set_scratch(q, qd)
+        full = np.zeros(self._nv)
+        full[self._vidx_s] = as_vector(tau, self.n, "tau")
+        self._force_s.GetMutableData().get_mutable_value().SetFromVector(full)
+        return np.asarray(self._acc_port.Eval(ctx), dtype=float)[self._vidx_s].copy()
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """``CalcMassMatrix``, (n, n)."""
+        ctx = self._set_scratch(q, np.zeros(self.n))
+        M = self._qplant.CalcMassMatrix(ctx)
+        return np.asarray(M, dtype=float)[np.ix_(self._vidx_s, self._vidx_s)].copy()
+
+    def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``CalcBiasTerm - CalcGravityGeneralizedForces`` plus joint damping times ``qd``, (n,).
+
+        Drake's ``tau_g`` is the force gravity applies (right-hand side), so
+        ``G = -tau_g``.
+        """
+        ctx = self._set_scratch(q, qd)
+        c = np.asarray(self._qplant.CalcBiasTerm(ctx), dtype=float)
+        tau_g = np.asarray(self._qplant.CalcGravityGeneralizedForces(ctx), dtype=float)
+        damping = np.array([j.GetDampingVector(ctx)[0] for j in self._joints_s])
+        return (c - tau_g)[self._vidx_s] + damping * as_vector(qd, self.n, "qd")
+
+    def energy(self, q: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
+        """``CalcKineticEnergy``, ``CalcPotentialEnergy`` (gravity's, zero at the world origin), J."""
+        ctx = self._set_scratch(q, qd)
+        return float(self._qplant.CalcKineticEnergy(ctx)), float(self._qplant.CalcPotentialEnergy(ctx))
+
+    def body_inertials(self) -> dict[str, BodyInertial]:
+        """Mass, COM and inertia about the COM of each description link, from Drake's default spatial inertia."""
+        out: dict[str, BodyInertial] = {}
+        for link in self.desc.links:
+            if not self._qplant.HasBodyNamed(link.name):
+                continue
+            M = self._qplant.GetBodyByName(link.name).default_spatial_inertia()
+            com = np.asarray(M.get_com(), dtype=float)
+            about_com = M.Shift(com)  # Drake's own shift from the body origin to the centre of mass
+            out[link.name] = {
+                "mass": float(M.get_mass()),
+                "com": com.copy(),
+                "inertia": np.asarray(about_com.CalcRotationalInertia().CopyToFullMatrix3(), dtype=float),
+            }
+        return out
+
+    def close(self) -> None:
+        """Drop the simulator, contexts and plants."""
+        for k in ("simulator", "context", "_integ", "_force", "_force_s", "_scratch", "_force_port", "_force_port_s", "_acc_port", "_qplant", "plant"):
+            self.__dict__.pop(k, None)

@@ -1,0 +1,301 @@
+"""Pinocchio adapter (pin 4.1): loads the URDF with a fixed base, integrates ``aba`` with xval's schemes.
+
+Pinocchio computes rigid-body algorithms but has no time stepping, so the
+adapter advances its forward dynamics (``aba``) itself, on Pinocchio's own
+configuration space (``pin.integrate``):
+
+* ``"euler"`` (default): ``v += h aba(q, v, tau); q = integrate(q, h v)``;
+* ``"rk4"``: classical 4-stage Runge–Kutta on ``(q, v)``, every stage
+  configuration and the final one through ``integrate``.
+
+These are the lock-step schemes of the same names in :mod:`harness.simulate`.
+
+Settings (all in code, each listed in ``info()["settings"]``):
+
+* ``integrator`` and ``timestep``: chosen by xval (Pinocchio has neither).
+* ``aba.tau``: ``tau - damping * v`` (Pinocchio's ``aba``, ``rnea`` and
+  ``nonLinearEffects`` ignore ``model.damping``, which the URDF loader fills
+  from ``<dynamics damping>``); the bias adds ``damping * v`` as DART does.
+* ``gravity``: from the description, listed when it differs from
+  Pinocchio's default (0, 0, -9.81).
+
+Loading with ``buildModelFromUrdf`` and no root joint fixes the base to the
+world (Pinocchio's default).  A URDF ``continuous`` joint becomes an
+unbounded revolute joint (``JointModelRUBZ`` ..., ``nq = 2``, ``nv = 1``)
+configured as ``(cos q, sin q)``; the adapter maps ``q <-> (cos, sin)`` and
+keeps the winding number of ``q`` from the tangent increments it integrates.
+The step Jacobian is :class:`~harness.engines.base.EngineBase`'s centred
+differences of one step.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from harness.engines.base import BodyInertial, EngineBase, as_vector
+from harness.engines.output_capture import capture_fds
+from symbolic.description import RobotDescription
+from symbolic.errors import DescriptionError
+
+#: Pinocchio joint models accepted for each description joint kind, and whether they are (cos, sin) joints.
+_JOINT_MODELS: dict[str, dict[str, bool]] = {
+    "revolute": {
+        "JointModelRX": False, "JointModelRY": False, "JointModelRZ": False, "JointModelRevoluteUnaligned": False,
+        "JointModelRUBX": True, "JointModelRUBY": True, "JointModelRUBZ": True, "JointModelRevoluteUnboundedUnaligned": True,
+    },
+    "prismatic": {"JointModelPX": False, "JointModelPY": False, "JointModelPZ": False, "JointModelPrismaticUnaligned": False},
+}
+_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+
+
+def load_urdf_model(path: str) -> Any:
+    """Parse a URDF into a fixed-base ``pin.Model``; DescriptionError naming the file if Pinocchio refuses it."""
+    if not Path(path).is_file():
+        raise DescriptionError(path, "(file)", "no such URDF file; export it with `python -m harness.export DESCRIPTION.toml`")
+    with capture_fds() as cap:  # urdfdom prints its reason on stderr
+        model, failure = None, ""
+        try:
+            model = pin.buildModelFromUrdf(str(Path(path).resolve()))
+        except (ValueError, RuntimeError) as exc:
+            failure = str(exc)
+    if model is not None:
+        rest = cap.unexpected()
+        if rest:  # a real warning is never hidden
+            os.write(2, (rest + "\n").encode())
+        return model
+    reasons = [ln.strip() for ln in cap.text.splitlines() if ln.strip().startswith("Error:")]
+    why = reasons[0].removeprefix("Error:").strip() if reasons else failure
+    raise DescriptionError(path, "(file)", f"Pinocchio cannot load it as URDF: {why}")
+
+
+class PinocchioEngine(EngineBase):
+    """Pinocchio model of one description, stepped by xval's integration of ``aba``.
+
+    Parameters
+    ----------
+    desc : RobotDescription
+        The robot; its joints are found in the URDF by name.
+    timestep : float
+        Step, s.
+    integrator : str, optional
+        ``"euler"`` (default) or ``"rk4"``.
+    model_path : str or Path, optional
+        URDF file; default the committed ``urdf/<robot>/<robot>.urdf``.
+    """
+
+    name = "pinocchio"
+
+    def __init__(
+        self,
+        desc: RobotDescription,
+        *,
+        timestep: float,
+        integrator: str | None = None,
+        model_path: str | Path | None = None,
+    ) -> None:
+        self._init_common(desc, timestep, integrator, model_path)
+        self.model = load_urdf_model(self.model_path)
+        g = np.array(desc.gravity_values(), dtype=float)
+        self.model.gravity.linear = g  # Pinocchio's default is (0, 0, -9.81); the description decides
+        self._map_joints()
+        self._damping_p = np.asarray(self.model.damping, dtype=float).copy()  # Pinocchio's v ordering
+        self._damping = self._damping_p[self._iv]  # description order
+        coulomb = np.asarray(self.model.friction, dtype=float)[self._iv]
+        if np.any(coulomb != 0.0):
+            k = int(np.flatnonzero(coulomb)[0])
+            raise DescriptionError(
+                self.model_path, f"joint {desc.joints[k].name} dynamics.friction",
+                "expected 0: the description models viscous friction only (dynamics.damping)",
+            )
+        self._describe_settings(g)
+        self.data = self.model.createData()
+        self._scratch = self.model.createData()  # answers queries without touching the simulation
+        self._tau = np.zeros(self.n)
+        self.reset(np.zeros(self.n), np.zeros(self.n))
+
+    def _map_joints(self) -> None:
+        """Index arrays from description order to Pinocchio's ``idx_q`` / ``idx_v``, checked for type and extras."""
+        m = self.model
+        iq, iv, unbounded = [], [], []
+        for j in self.desc.joints:
+            jid = m.getJointId(j.name)
+            if jid >= m.njoints:
+                raise DescriptionError(self.model_path, f"joint {j.name}", f"the description's joint {j.name!r} is missing from the model")
+            jm = m.joints[jid]
+            kind = jm.shortname()
+            if kind not in _JOINT_MODELS[j.kind]:
+                raise DescriptionError(
+                    self.model_path, f"joint {j.name}", f"expected a {j.kind} joint ({', '.join(_JOINT_MODELS[j.kind])}), got {kind}"
+                )
+            iq.append(jm.idx_q)
+            iv.append(jm.idx_v)
+            unbounded.append(_JOINT_MODELS[j.kind][kind])
+        if m.nv != self.desc.n:
+            known = {j.name for j in self.desc.joints}
+            extra = [nm for k, nm in enumerate(m.names) if k > 0 and m.joints[k].nv > 0 and nm not in known]
+            raise DescriptionError(self.model_path, f"joint {extra[0] if extra else '?'}", "unknown joint: not in the description")
+        self._iq = np.array(iq, dtype=int)
+        self._iv = np.array(iv, dtype=int)
+        self._unbounded = np.array(unbounded, dtype=bool)
+        self._lin = np.flatnonzero(~self._unbounded)  # description indices stored as q itself
+        self._rub = np.flatnonzero(self._unbounded)  # description indices stored as (cos q, sin q)
+        self._iq_lin = self._iq[self._lin]  # where they sit in Pinocchio's q
+        self._iq_cos = self._iq[self._rub]
+        self._iq_sin = self._iq_cos + 1
+
+    def _describe_settings(self, g: np.ndarray) -> None:
+        self._set_default(
+            "integrator", self.integrator, None,
+            "Pinocchio has no time stepping; xval integrates aba with this scheme (pin.integrate for q)",
+        )
+        self._set_default("timestep", self.timestep, None, "the scenario's engine step; every engine uses the same one")
+        self._set_default(
+            "aba.tau", "tau - damping * v", "tau (aba ignores model.damping)",
+            "the URDF's viscous damping is part of the model: V qd in the bias, as in DART",
+        )
+        self._set_default("gravity", g.tolist(), list(_DEFAULT_GRAVITY), "from the description")
+
+    # ------------------------------------------------------------------ coordinates
+    def to_pinocchio(self, q: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration (nq,) of description coordinates ``q`` (n,): ``(cos q, sin q)`` on unbounded joints."""
+        q = as_vector(q, self.n, "q")
+        out = np.zeros(self.model.nq)
+        out[self._iq_lin] = q[self._lin]
+        out[self._iq_cos] = np.cos(q[self._rub])
+        out[self._iq_sin] = np.sin(q[self._rub])
+        return out
+
+    def from_pinocchio(self, q_pin: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """Description coordinates (n,) of a Pinocchio configuration, each unbounded angle the one within pi of ``near`` (rad)."""
+        return self._unwrap(np.asarray(q_pin, dtype=float), as_vector(near, self.n, "near"))
+
+    def _unwrap(self, q_pin: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """:meth:`from_pinocchio` without the argument checks (for :meth:`state`)."""
+        out = near.copy()
+        out[self._lin] = q_pin[self._iq_lin]
+        r = near[self._rub]
+        out[self._rub] = r + (np.mod(np.arctan2(q_pin[self._iq_sin], q_pin[self._iq_cos]) - r + np.pi, 2.0 * np.pi) - np.pi)
+        return out
+
+    def _v(self, qd: np.ndarray) -> np.ndarray:
+        v = np.zeros(self.model.nv)
+        v[self._iv] = as_vector(qd, self.n, "qd")
+        return v
+
+    # ------------------------------------------------------------------ simulation
+    def reset(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Set the state (rad, m, rad/s, m/s); the applied force is kept."""
+        q = as_vector(q, self.n, "q")
+        self._qp = self.to_pinocchio(q)
+        self._vp = self._v(qd)
+        # q plus the sum of the tangent increments since, in Pinocchio's v order: it carries the
+        # winding number of each unbounded angle (the angle itself is read from (cos, sin))
+        self._winding = self._v(q)
+        self._a: np.ndarray | None = None  # aba at the start of the last step, v order
+
+    def apply(self, tau: np.ndarray) -> None:
+        """Set the generalized force (N m, N), held until changed."""
+        self._tau = as_vector(tau, self.n, "tau")
+
+    def _aba(self, data: Any, qp: np.ndarray, vp: np.ndarray, tau_p: np.ndarray) -> np.ndarray:
+        """``aba`` with the URDF damping applied as ``tau - damping v`` (Pinocchio's ordering), (nv,)."""
+        return np.array(pin.aba(self.model, data, qp, vp, tau_p - self._damping_p * vp), dtype=float)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps of ``timestep`` s with the chosen scheme."""
+        m, d, h = self.model, self.data, self.timestep
+        tau = self._v(self._tau)
+        for _ in range(int(n)):
+            q, v = self._qp, self._vp
+            a1 = self._aba(d, q, v, tau)
+            if self.integrator == "euler":
+                v_new = v + h * a1
+                dq = h * v_new
+            else:  # rk4
+                v2 = v + 0.5 * h * a1
+                a2 = self._aba(d, pin.integrate(m, q, 0.5 * h * v), v2, tau)
+                v3 = v + 0.5 * h * a2
+                a3 = self._aba(d, pin.integrate(m, q, 0.5 * h * v2), v3, tau)
+                v4 = v + h * a3
+                a4 = self._aba(d, pin.integrate(m, q, h * v3), v4, tau)
+                v_new = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+                dq = (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
+            self._qp = np.asarray(pin.integrate(m, q, dq), dtype=float)
+            self._vp = v_new
+            self._winding += dq
+            self._a = a1
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of ``(q, qd)``; each unbounded angle from (cos, sin), wound like the integrated increments."""
+        return self._unwrap(self._qp, self._winding[self._iv]), self._vp[self._iv].copy()
+
+    def acceleration(self) -> np.ndarray | None:
+        """``aba`` at the state the last step started from (RK4: its first stage), or None before a step."""
+        return None if self._a is None else self._a[self._iv].copy()
+
+    # ------------------------------------------------------------------ queries (scratch data)
+    def forward_acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray | None:
+        """``aba(q, qd, tau - damping qd)`` (scratch data), (n,)."""
+        tau_p = np.zeros(self.model.nv)
+        tau_p[self._iv] = as_vector(tau, self.n, "tau")
+        return self._aba(self._scratch, self.to_pinocchio(q), self._v(qd), tau_p)[self._iv]
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """``crba``, (n, n): built from its upper triangle (the algorithm fills that; pin 4.1's binding mirrors it too)."""
+        M = np.asarray(pin.crba(self.model, self._scratch, self.to_pinocchio(q)), dtype=float)
+        M = np.triu(M) + np.triu(M, 1).T
+        return M[np.ix_(self._iv, self._iv)].copy()
+
+    def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``nonLinearEffects`` (C qd + G) plus the URDF damping times ``qd``, (n,)."""
+        qd = as_vector(qd, self.n, "qd")
+        h = np.asarray(pin.nonLinearEffects(self.model, self._scratch, self.to_pinocchio(q), self._v(qd)), dtype=float)
+        return h[self._iv] + self._damping * qd
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """``computeGeneralizedGravity`` G(q), (n,), N m."""
+        G = pin.computeGeneralizedGravity(self.model, self._scratch, self.to_pinocchio(q))
+        return np.asarray(G, dtype=float)[self._iv].copy()
+
+    def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """``rnea`` M qdd + C qd + G plus the URDF damping times ``qd``, (n,), N m."""
+        qd = as_vector(qd, self.n, "qd")
+        a = np.zeros(self.model.nv)
+        a[self._iv] = as_vector(qdd, self.n, "qdd")
+        tau = np.asarray(pin.rnea(self.model, self._scratch, self.to_pinocchio(q), self._v(qd), a), dtype=float)
+        return tau[self._iv] + self._damping * qd
+
+    def energy(self, q: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
+        """``computeKineticEnergy``, ``computePotentialEnergy`` (``U = -sum m g . c``, zero at the world origin), J."""
+        qp, vp = self.to_pinocchio(q), self._v(qd)
+        T = pin.computeKineticEnergy(self.model, self._scratch, qp, vp)
+        U = pin.computePotentialEnergy(self.model, self._scratch, qp)
+        return float(T), float(U)
+
+    def body_inertials(self) -> dict[str, BodyInertial]:
+        """Mass, COM and inertia about the COM of each joint's body (``model.inertias``), in its child link's frame."""
+        m = self.model
+        out: dict[str, BodyInertial] = {}
+        for link, j in zip(self.desc.links, self.desc.joints):
+            jid = m.getJointId(j.name)
+            inertia = m.inertias[jid]
+            # the child link's BODY frame; Pinocchio holds the inertia in the joint frame (the same unless a placement is set)
+            frames = [f for f in m.frames if f.parentJoint == jid and f.type == pin.FrameType.BODY]
+            if frames:
+                inertia = frames[0].placement.actInv(inertia)
+            out[link.name] = {
+                "mass": float(inertia.mass),
+                "com": np.asarray(inertia.lever, dtype=float).copy(),
+                "inertia": np.asarray(inertia.inertia, dtype=float).copy(),
+            }
+        return out
+
+    def close(self) -> None:
+        """Drop the model and both data objects."""
+        for k in ("data", "_scratch", "model"):
+            self.__dict__.pop(k, None)

@@ -1,0 +1,417 @@
+"""The report of ``xval compare`` as dataclasses: what ``report.json`` holds.
+
+Every field that holds a figure declares its role once, in its metadata:
+
+* a :class:`Metric` -- compared with a baseline, in its declared direction
+  (``lower`` or ``higher`` is better, or ``equal``: must not change);
+* :func:`volatile` -- timing and environment: left out of determinism and
+  baseline comparisons;
+* :func:`info` -- a descriptive number (a count, a duration, a setting):
+  recorded, never compared.
+
+:meth:`Report.to_json` writes schema :data:`SCHEMA_VERSION`;
+:meth:`Report.from_json` reads it and the schema-1 reports of earlier xval
+versions (such as a committed baseline).  The JSON codec is in
+:mod:`harness.report_codec`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from harness.report_codec import decode, encode, parse_json
+from harness.report_fields import STATUS_RANK, Metric, higher, info, lower, must_equal, volatile
+
+SCHEMA_VERSION = 2
+
+
+# --------------------------------------------------------------------------- model, controller, run setup
+
+
+@dataclass
+class BaseParameter:
+    """One base parameter: its name, symbolic expression and value (SI)."""
+
+    name: str
+    expression: str
+    value: float | None = info(None)
+
+
+@dataclass
+class Robot:
+    """The robot description and the model derived from it."""
+
+    name: str
+    description: str
+    description_hash: str
+    model_key: str
+    n: int = must_equal()
+    base_parameters: list[BaseParameter] = field(default_factory=list)
+    n_base: int = must_equal(0)
+    n_base_inertial: int = must_equal(0)
+    backend: str = ""
+
+
+@dataclass
+class Controller:
+    """The discrete LQ controller (``ctrl.json``); matrices as nested lists, SI."""
+
+    designed_with: str
+    kind: str
+    F: list[list[float]] = info(factory=list)
+    dt: float = info(0.0)
+    op: list[float] = info(factory=list)
+    Q: list[float] = info(factory=list)
+    R: list[float] = info(factory=list)
+    actuated: list[int] = info(factory=list)
+    model_key: str = ""
+    closed_loop_poles: list[list[float]] = info(factory=list)
+    max_pole_modulus: float | None = info(None)
+    Phi: list[list[float]] = info(factory=list)
+    Gamma: list[list[float]] = info(factory=list)
+    P: list[list[float]] = info(factory=list)
+    #: holding torque at the op, u = u_op + F (x - op); zero on unactuated joints (N m or N)
+    u_op: list[float] = info(factory=list)
+    #: where Q and R came from: the bundle, or Bryson's rule
+    weights_from: str = ""
+
+
+@dataclass
+class ScenarioConfig:
+    """One scenario as run.
+
+    Attributes
+    ----------
+    duration_s : float
+        Simulated time of this run, s (``--duration`` may override the file's).
+    declared_duration_s : float or None
+        The duration the scenario file declares, s; a scenario's expectation is
+        judged only on a run of at least that length.
+    expect : str
+        What the scenario should show: ``"stabilize"`` (the closed loop reaches
+        the operating point), ``"conserve-energy"`` (no input: H stays constant),
+        ``"track"`` (computed torque follows its trajectory) or ``""`` (nothing judged).
+    amplitude, frequency_hz : list of float
+        A computed-torque scenario's trajectory ``q_op + a (1 - cos(2 pi f t))``
+        (rad or m, Hz); empty otherwise.
+    """
+
+    description: str
+    duration_s: float = info()
+    x0_offset: list[float] = info(factory=list)
+    controller: str = "none"
+    expect: str = ""
+    declared_duration_s: float | None = info(None)
+    amplitude: list[float] = info(factory=list)
+    frequency_hz: list[float] = info(factory=list)
+
+
+@dataclass
+class ReferenceConfig:
+    """xval's reference integrator and its tolerances."""
+
+    integrator: str
+    rtol: float = info()
+    atol: float = info()
+
+
+@dataclass
+class Config:
+    """How the run was set up: control period, engine step, scenarios, simulators."""
+
+    dt_s: float = info()
+    substeps: int = info()
+    engine_timestep_s: float = info()
+    #: integrators asked for, by engine (an engine not named runs its default)
+    integrators: dict[str, str] = field(default_factory=dict)
+    scenarios: dict[str, ScenarioConfig] = field(default_factory=dict)
+    simulators: list[str] = field(default_factory=list)
+    reference: ReferenceConfig | None = None
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Declared tolerances of the verdict (SI).
+
+    An engine agrees when its lock-step gap and its own energy are within
+    these; trajectory errors against the reference are integration error, are
+    reported, and are guarded by the baseline comparison.
+    """
+
+    lockstep_gap_rad: float = info(1e-8)
+    engine_energy_J: float = info(1e-9)
+    reference_convergence_rad: float = info(1e-9)
+    reference_vs_cvodes_rad: float = info(1e-8)
+    reference_balance_residual_J: float = info(1e-9)
+    #: largest |x - op| at the end of a full-length "stabilize" scenario
+    stabilize_final_error_rad: float = info(1e-3)
+    trajectory_exceed_rad: float = info(1e-3)
+    #: largest |q - q_d| over a full-length "track" scenario (computed torque), rad or m
+    track_error_rad: float = info(1e-2)
+
+
+# --------------------------------------------------------------------------- per-scenario metrics
+
+
+@dataclass
+class TrajectoryErrors:
+    """Errors against the reference on the common control instants (rad, rad/s)."""
+
+    max_abs_error_rad: float | None = lower()
+    max_abs_error_rad_s: float | None = lower()
+    q_max: list[float | None] = lower(factory=list)
+    q_rms: list[float | None] = lower(factory=list)
+    qd_max: list[float | None] = lower(factory=list)
+    qd_rms: list[float | None] = lower(factory=list)
+    final_q: list[float | None] = lower(factory=list)
+    final_qd: list[float | None] = lower(factory=list)
+    #: first instant the |q error| exceeds the tolerance, s; None: never (a later one is better)
+    first_exceed_s: float | None = higher()
+    tolerance_rad: float | None = info(None)
+    compared_until_s: float | None = info(None)
+
+
+@dataclass
+class EnergyBalance:
+    """The energy balance ΔH − W over the control intervals, J."""
+
+    balance_residual_max_J: float | None = lower()
+    balance_residual_cumulative_J: float | None = info(None)
+    drift_max_J: float | None = lower()
+    work_total_J: float | None = info(None)
+    H0_J: float | None = info(None)
+    n_intervals: int | None = info(None)
+
+
+@dataclass
+class ModelEnergy:
+    """The engine's own T + U against the symbolic H on the same states, J."""
+
+    engine_energy: bool = info(False)
+    max_abs_J: float | None = lower()
+    max_rel: float | None = lower()
+
+
+@dataclass
+class ScenarioMetrics:
+    """One simulator in one scenario."""
+
+    status: str = higher("ok", rank=STATUS_RANK)
+    reason: str = ""
+    diverged_at_s: float | None = info(None)
+    wall_s: float | None = volatile(None)
+    steps: int | None = info(None)
+    trajectory: TrajectoryErrors | None = None
+    control_effort_difference: float | None = info(None)
+    control_effort: float | None = info(None)
+    energy: EnergyBalance | None = None
+    model_energy: ModelEnergy | None = None
+    lockstep_gap_rad: float | None = lower()
+    lockstep_scheme: str | None = None
+    lockstep_twin: str | None = None
+    final_error_from_op_rad: float | None = lower()
+    duration_s: float | None = info(None)
+    #: reference only: against a tenfold tighter tolerance, and against CVODES
+    convergence_rad: float | None = lower()
+    cvodes_gap_rad: float | None = lower()
+    cvodes_wall_s: float | None = volatile(None)
+    #: a "stabilize" scenario judged on its full length: did it reach the operating point; None: not judged
+    stabilized: bool | None = higher()
+    #: computed-torque scenarios: largest |q - q_d| over the control instants, rad or m
+    tracking_error_rad: float | None = lower()
+    #: a "track" scenario judged on its full length: within track_error_rad; None: not judged
+    tracked: bool | None = higher()
+
+
+@dataclass
+class Setting:
+    """One engine setting that differs from the engine's default, and why."""
+
+    value: Any = None
+    default: Any = None
+    why: str = ""
+
+
+@dataclass
+class Verdict:
+    """Does a simulator agree, and a one-line summary saying within what."""
+
+    agrees: bool = higher(False)
+    summary: str = ""
+
+
+@dataclass
+class SimulatorEntry:
+    """One simulator (xval's reference or an engine) over all scenarios."""
+
+    status: str = higher("ok", rank=STATUS_RANK)
+    reason: str = ""
+    settings: dict[str, Setting] = field(default_factory=dict)
+    integrator: str | None = None
+    timestep_s: float | None = info(None)
+    version: str | None = None
+    #: where the engine's model file came from: the robot's committed model, generated into the cache, or given
+    model_source: str | None = None
+    model_path: str | None = volatile(None)
+    wall_s: float = volatile(0.0)
+    scenarios: dict[str, ScenarioMetrics] = field(default_factory=dict)
+    verdict: Verdict = field(default_factory=Verdict)
+
+    def worst(self, figure: Callable[[ScenarioMetrics], float | None]) -> float | None:
+        """The largest non-missing ``figure(scenario metrics)`` over the scenarios, or None."""
+        vals = [v for v in (figure(m) for m in self.scenarios.values()) if v is not None and v == v]
+        return max(vals) if vals else None
+
+    @property
+    def max_abs_error_rad(self) -> float | None:
+        """Worst |q − q_ref| over the scenarios, rad."""
+        return self.worst(lambda m: m.trajectory.max_abs_error_rad if m.trajectory else None)
+
+    @property
+    def balance_residual_max_J(self) -> float | None:
+        """Worst |ΔH − W| over the scenarios, J."""
+        return self.worst(lambda m: m.energy.balance_residual_max_J if m.energy else None)
+
+    @property
+    def model_energy_max_abs_J(self) -> float | None:
+        """Worst |T + U − H| over the scenarios, J."""
+        return self.worst(lambda m: m.model_energy.max_abs_J if m.model_energy else None)
+
+    @property
+    def lockstep_gap_rad(self) -> float | None:
+        """Worst lock-step gap over the scenarios, rad."""
+        return self.worst(lambda m: m.lockstep_gap_rad)
+
+
+# --------------------------------------------------------------------------- static and paper checks
+
+
+@dataclass
+class BodyReadBack:
+    """One link's inertial data read back from the engine: relative differences."""
+
+    body: str
+    mass: float | None = lower()
+    com: float | None = lower()
+    inertia: float | None = lower()
+    expected: dict[str, Any] = field(default_factory=dict)
+    got: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class StaticEngine:
+    """The static check of one engine (see :mod:`harness.check`)."""
+
+    engine: str
+    available: bool = info(True)
+    ok: bool | None = higher()
+    verdict: str = ""
+    errors: dict[str, float | None] = lower(factory=dict)
+    worst_state: dict[str, int] = info(factory=dict)
+    n_energy_states: int = info(0)
+    bodies: list[BodyReadBack] = field(default_factory=list)
+    off_terms: list[str] = field(default_factory=list)
+    off_bodies: list[dict[str, Any]] = field(default_factory=list)
+    model_path: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+    load_output: str = ""
+    time_s: float = volatile(0.0)
+    reason: str = ""
+    install: str = ""
+    summary: str = ""
+    max_error: float | None = lower()
+
+
+@dataclass
+class StaticCheck:
+    """M, C qd, G, T, U of each engine against the symbolic model on random states."""
+
+    description: str = ""
+    robot: str = ""
+    n_states: int = info(0)
+    seed: int = info(0)
+    tol: float = info(0.0)
+    engines: dict[str, StaticEngine] = field(default_factory=dict)
+    ok: bool = higher(False)
+    ci: bool = info(False)
+    symbolic_backend: str = ""
+    notes: list[str] = field(default_factory=list)
+    time_s: float = volatile(0.0)
+
+
+@dataclass
+class PaperRelation:
+    """One base-parameter relation printed in the paper against the derived one."""
+
+    name: str
+    base: str = ""
+    printed: str = ""
+    derived: str | None = None
+    agrees: bool = higher(False)
+    difference: str = ""
+
+
+# --------------------------------------------------------------------------- the report
+
+
+@dataclass
+class Environment:
+    """Where and when the report was written."""
+
+    host: str = ""
+    platform: str = ""
+    time_unix: float = info(0.0)
+
+
+@dataclass(kw_only=True)
+class Report:
+    """Everything ``xval compare`` found, as written to ``report.json``."""
+
+    schema_version: int = info(SCHEMA_VERSION)
+    xval_version: str
+    robot: Robot
+    controller: Controller | None
+    config: Config
+    tolerances: Tolerances = field(default_factory=Tolerances)
+    engines: dict[str, SimulatorEntry] = field(default_factory=dict)
+    static_check: StaticCheck | None = None
+    paper_check: list[PaperRelation] = field(default_factory=list)
+    agrees: bool = higher(False)
+    versions: dict[str, str] = field(default_factory=dict)
+    environment: Environment = volatile(factory=Environment)
+    timings_s: dict[str, float] = volatile(factory=dict)
+
+    @property
+    def simulators(self) -> list[str]:
+        """Simulator names in run order (those of the configuration first)."""
+        order = [s for s in self.config.simulators if s in self.engines]
+        return order + [s for s in self.engines if s not in order]
+
+    @property
+    def scenario_names(self) -> list[str]:
+        """Scenario names in run order."""
+        names = list(self.config.scenarios)
+        extra = sorted({s for e in self.engines.values() for s in e.scenarios if s not in names})
+        return names + extra
+
+    def to_json(self) -> str:
+        """``report.json`` text (schema :data:`SCHEMA_VERSION`; non-finite floats as null)."""
+        return encode(self)
+
+    def comparable(self) -> dict[str, Any]:
+        """The report as plain data without its volatile fields (equal for two identical runs)."""
+        return encode(self, keep_volatile=False, as_text=False)
+
+    @classmethod
+    def from_json(cls, text: str, source: str = "report.json") -> "Report":
+        """Read a report of schema 1 or 2; DescriptionError naming ``source`` and the field otherwise."""
+        from harness.report_upgrade import upgrade
+
+        data = upgrade(parse_json(text, source), source, SCHEMA_VERSION)
+        return decode(cls, data, source)  # type: ignore[no-any-return]
+
+
+def static_check_from_dict(data: dict[str, Any], source: str = "static check") -> StaticCheck:
+    """The typed static check from :meth:`harness.check_result.CheckResult.to_dict`."""
+    return decode(StaticCheck, data, source)  # type: ignore[no-any-return]
