@@ -10,11 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import platform
-import shutil
-import signal
-import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -34,7 +30,7 @@ from harness.interrupts import SigintLatch
 from harness.defaults import DEFAULT_SUBSTEPS
 from harness.engines.registry import ENGINE_NAMES, ENGINES, engine_spec
 from harness.scenarios import Scenario
-from harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, run_engine, run_lockstep, run_reference, scheme_for
+from harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, start_engine, run_lockstep, run_reference, scheme_for
 from symbolic.errors import DescriptionError, XvalError
 from symbolic.model import DEFAULT_ROBOT, load_model
 from harness.jsonable import to_jsonable
@@ -220,7 +216,6 @@ def _run_compare(opts: CompareOptions, latch: SigintLatch) -> Report:
     """Run everything, write the run folder, and return the typed report."""
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
-    from symbolic.description import load_description
 
     t = time.perf_counter()
     bundle = load_bundle(opts.robot)
@@ -247,16 +242,26 @@ def _run_compare(opts: CompareOptions, latch: SigintLatch) -> Report:
     engines = [e for e in opts.simulators if e != "reference"]
     t = time.perf_counter()
     for s in scen:
-        opts.progress(f"{s.name}: reference")
-        ref = run_reference(model, controller, s, ref_cfg)
-        runs[s.name]["reference"] = ref
-        if "reference" in opts.simulators and ref.status == "ok":
-            tight = run_reference(model, controller, s, ref_cfg, rtol=REF_RTOL / 10, atol=REF_ATOL / 10, name="reference-tight")
-            cv = run_cvodes(model, controller, s, ref_cfg)
-            ref_extra[s.name] = {"convergence_rad": max_gap(ref, tight), "cvodes_gap_rad": max_gap(ref, cv), "cvodes_wall_s": cv.wall_s}
-        for e in engines:
-            opts.progress(f"{s.name}: {e}")
-            r = run_engine(e, desc, model, controller, s, cfg)
+        # the engines run side by side in their workers while this process
+        # integrates the reference; results do not depend on the overlap
+        pending = [start_engine(e, desc, model, controller, s, cfg) for e in engines]
+        try:
+            opts.progress(f"{s.name}: reference")
+            ref = run_reference(model, controller, s, ref_cfg)
+            runs[s.name]["reference"] = ref
+            if "reference" in opts.simulators and ref.status == "ok":
+                tight = run_reference(model, controller, s, ref_cfg, rtol=REF_RTOL / 10, atol=REF_ATOL / 10, name="reference-tight")
+                cv = run_cvodes(model, controller, s, ref_cfg)
+                ref_extra[s.name] = {"convergence_rad": max_gap(ref, tight), "cvodes_gap_rad": max_gap(ref, cv), "cvodes_wall_s": cv.wall_s}
+            done = []
+            for p in pending:
+                opts.progress(f"{s.name}: {p.engine_name}")
+                done.append(p.result())
+        except BaseException:  # Ctrl-C or a failure here: no worker is left running
+            for p in pending:
+                p.cancel()
+            raise
+        for e, r in zip(engines, done):
             runs[s.name][e] = r
             if r.status in ("ok", "diverged", "failed") and r.info:
                 try:

@@ -28,7 +28,7 @@ import numpy as np
 
 from harness.controller import LQController
 from harness.defaults import DEFAULT_SUBSTEPS
-from harness.isolation import EngineFailed, heartbeat, isolation_enabled, preload_engine, run_isolated
+from harness.isolation import EngineFailed, IsolatedJob, heartbeat, isolation_enabled, preload_engine, start_isolated
 from harness.results import RunResult, Trajectory
 from harness.scenarios import Scenario
 from symbolic.errors import EngineUnavailable, XvalError
@@ -278,13 +278,52 @@ def run_engine(
     ``GRACE_S`` of it), comes back as a ``failed`` run with its reason and
     no trajectory.  ``isolate=False`` runs it in this process.
     """
+    return start_engine(engine_name, desc, model, controller, scenario, cfg, model_path=model_path, isolate=isolate).result()
+
+
+class PendingRun:
+    """An engine run started by :func:`start_engine`; :meth:`result` waits for its :class:`RunResult`."""
+
+    def __init__(self, engine_name: str, scenario: str, job: IsolatedJob | None, inline: Callable[[], RunResult] | None) -> None:
+        self.engine_name, self.scenario, self._job, self._inline = engine_name, scenario, job, inline
+
+    def cancel(self) -> None:
+        """Stop the worker if it is still running."""
+        if self._job is not None:
+            self._job.cancel()
+
+    def result(self) -> RunResult:
+        """The run (a worker's crash, abort, hang or timeout is a ``failed`` run with its reason)."""
+        if self._inline is not None:
+            return self._inline()
+        assert self._job is not None
+        try:
+            return self._job.result()  # type: ignore[no-any-return]
+        except EngineFailed as exc:
+            return RunResult(self.engine_name, self.scenario, "failed", exc.reason, wall_s=exc.failure.wall_s)
+
+
+def start_engine(
+    engine_name: str,
+    desc,
+    model: CompiledModel,
+    controller: LQController | None,
+    scenario: Scenario,
+    cfg: RunConfig,
+    *,
+    model_path: str | None = None,
+    isolate: bool = True,
+) -> PendingRun:
+    """Start :func:`run_engine` in its worker and return at once, so that several engines run side by side.
+
+    The results do not depend on how many run at once or in which order they
+    are collected; only wall times do.
+    """
     if not (isolate and isolation_enabled()):
-        return _engine_run(engine_name, desc, model, controller, scenario, cfg, model_path)
+        return PendingRun(engine_name, scenario.name, None, lambda: _engine_run(engine_name, desc, model, controller, scenario, cfg, model_path))
     preload_engine(engine_name)  # imported once here, inherited by every worker
-    try:
-        return run_isolated(_engine_run, engine_name, desc, model, controller, scenario, cfg, model_path, timeout_s=cfg.timeout_s)
-    except EngineFailed as exc:
-        return RunResult(engine_name, scenario.name, "failed", exc.reason, wall_s=exc.failure.wall_s)
+    job = start_isolated(_engine_run, engine_name, desc, model, controller, scenario, cfg, model_path, timeout_s=cfg.timeout_s)
+    return PendingRun(engine_name, scenario.name, job, None)
 
 
 def _engine_run(

@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from harness.engines.registry import ENGINE_NAMES
@@ -37,6 +37,19 @@ _floats = {"allow_nan": False, "allow_infinity": False}
 def _val(x: float) -> float:
     """A drawn number as a description holds it: 9 decimals, 0 below 1e-9 (the format refuses magnitudes below 1e-12)."""
     return 0.0 if abs(x) < 1e-9 else round(float(x), 9)
+
+
+def _twist(v: float) -> str:
+    """A D-H twist: written exactly (``"pi"``, ``"pi/2"``) within 1e-6 rad of a multiple of pi/2.
+
+    A rounded quarter or half turn (``3.141592654``) is a different robot whose
+    nearly-parallel axes the grouping rules treat as exactly parallel; its base
+    model then reproduces the full one only to ~1e-9 (noted, not tested here).
+    """
+    k = round(v / (math.pi / 2))
+    if abs(v - k * math.pi / 2) < 1e-6:
+        return {0: "0.0", 1: '"pi/2"', -1: '"-pi/2"', 2: '"pi"', -2: '"-pi"'}[k]
+    return repr(_val(v))
 
 
 @st.composite
@@ -52,7 +65,7 @@ def chains(draw) -> str:
     lines += [f"op = [{', '.join(repr(_val(v)) for v in op_q + [0.0] * n)}]", f"actuated = {list(range(1, n + 1))}", "[parameters]"]
     for j, kind in enumerate(kinds):
         # a quarter turn exactly (as descriptions write it), or any twist
-        alpha = draw(st.one_of(st.sampled_from(["0.0", '"pi/2"', '"-pi/2"']), st.floats(-math.pi, math.pi, **_floats).map(lambda v: repr(_val(v)))), label=f"alpha{j + 1}")
+        alpha = draw(st.one_of(st.sampled_from(["0.0", '"pi/2"', '"-pi/2"']), st.floats(-math.pi, math.pi, **_floats).map(_twist)), label=f"alpha{j + 1}")
         a = draw(st.floats(-0.3, 0.3, **_floats), label=f"a{j + 1}")
         d = draw(st.floats(-0.3, 0.3, **_floats), label=f"d{j + 1}")
         lines += ["[[joints]]", f'name = "j{j + 1}"', f'type = "{kind}"', f"a = {_val(a)!r}", f"d = {_val(d)!r}", f"alpha = {alpha}", "friction = 0.0"]
@@ -71,7 +84,10 @@ def chains(draw) -> str:
 
 
 @pytest.mark.slow
-@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture, HealthCheck.data_too_large])
+# no shrinking: each example derives and compiles a model (~1 s), and the
+# failing chain's whole description is in the assertion message anyway
+@settings(max_examples=50, deadline=None, phases=[Phase.explicit, Phase.reuse, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture, HealthCheck.data_too_large])
 @given(text=chains())
 def test_random_chain_derive_export_check_and_lockstep(tmp_path_factory, text):
     from harness.bundle import load_bundle
