@@ -5,7 +5,7 @@ Run from the repository root::
     python benchmarks/bench_calls.py [--rounds 15] [--calls 1000] [--batch 10000] [--batch-rounds 5]
 
 Robots: the SCARA pendulum (the committed URDF), the PUMA 560 and the
-7-joint arm (URDFs written by ``harness.export.write_urdf`` into a temporary
+7-joint arm (URDFs written by ``xval.harness.export.write_urdf`` into a temporary
 folder).  Quantities and their Pinocchio peers:
 
 * forward dynamics ``forward_dynamics``  vs ``pin.aba``;
@@ -111,10 +111,10 @@ def main() -> None:
     args = ap.parse_args()
     import pinocchio as pin
 
-    from harness.export import write_urdf
-    from symbolic.description import load_description
-    from symbolic.model import ROBOTS as DESCRIPTIONS
-    from symbolic.model import load_model
+    from xval.harness.export import write_urdf
+    from xval.symbolic.description import load_description
+    from xval.symbolic.model import ROBOTS as DESCRIPTIONS
+    from xval.symbolic.model import load_model
 
     print("\n".join(machine_lines()))
     print(f"pinocchio {metadata.version('pin')}; rounds {args.rounds} x {args.calls} calls; batch {args.batch} states x {args.batch_rounds} rounds")

@@ -36,11 +36,11 @@ from machine import machine_lines  # noqa: E402
 
 def simulators(runs: int) -> dict[str, float]:
     """Median wall time of each simulator's lq run (s)."""
-    from harness.bundle import load_bundle
-    from harness.controller import design_for
-    from harness.engines.registry import ENGINES
-    from harness.simulate import RunConfig, run_cvodes, run_engine, run_lockstep, run_reference
-    from symbolic.model import DEFAULT_ROBOT, load_model
+    from xval.harness.bundle import load_bundle
+    from xval.harness.controller import design_for
+    from xval.harness.engines.registry import ENGINES
+    from xval.harness.simulate import RunConfig, run_cvodes, run_engine, run_lockstep, run_reference
+    from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
     model = load_model(DEFAULT_ROBOT)
     bundle = load_bundle(DEFAULT_ROBOT)
@@ -69,7 +69,7 @@ def compare_process(cache: Path, out: Path, extra: list[str]) -> float:
     """Wall time of one `xval compare` in a fresh process (s)."""
     env = dict(os.environ, XVAL_CACHE_DIR=str(cache))
     t = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "harness.cli", "compare", "--out", str(out), *extra], env=env, capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run([sys.executable, "-m", "xval.harness.cli", "compare", "--out", str(out), *extra], env=env, capture_output=True, text=True, cwd=ROOT)
     wall = time.perf_counter() - t
     if proc.returncode not in (0, 1):
         raise RuntimeError(proc.stderr[-2000:])

@@ -26,14 +26,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from harness.check import run_check  # noqa: E402
-from harness.engines.output_capture import capture_fds  # noqa: E402
+from xval.harness.check import run_check  # noqa: E402
+from xval.harness.engines.output_capture import capture_fds  # noqa: E402
 from machine import machine_lines  # noqa: E402
-from harness.engines import open_engine  # noqa: E402
-from harness.engines.registry import ENGINES as REGISTRY  # noqa: E402
-from symbolic.description import load_description  # noqa: E402
-from symbolic.errors import EngineUnavailable  # noqa: E402
-from symbolic.model import DEFAULT_ROBOT  # noqa: E402
+from xval.harness.engines import open_engine  # noqa: E402
+from xval.harness.engines.registry import ENGINES as REGISTRY  # noqa: E402
+from xval.symbolic.description import load_description  # noqa: E402
+from xval.harness.errors import EngineUnavailable  # noqa: E402
+from xval.symbolic.model import DEFAULT_ROBOT  # noqa: E402
 
 TIMESTEP = 0.0084 / 8  # s: the paper's 8.4 ms control period in 8 engine steps
 

@@ -1,7 +1,7 @@
 """Cost of identification: trajectory optimisation plus identification in every engine.
 
 Prints the machine (platform, CPU, cores) and library versions, then the wall
-time of :func:`harness.identify.identify` on all available engines (both
+time of :func:`xval.harness.identify.identify` on all available engines (both
 models; one run with the noise study, as ``xval identify`` does by default),
 median of 3 after one warm-up run that loads the compiled model and imports
 the engines.  No excitation cache is passed, so the IPOPT trajectory
@@ -25,9 +25,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from harness.engines import available_engines  # noqa: E402
-from harness.identify import identify  # noqa: E402
-from symbolic.model import DEFAULT_ROBOT, load_model  # noqa: E402
+from xval.harness.engines import available_engines  # noqa: E402
+from xval.harness.identify import identify  # noqa: E402
+from xval.symbolic.model import DEFAULT_ROBOT, load_model  # noqa: E402
 
 GOAL_S = 30.0
 

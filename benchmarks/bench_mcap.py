@@ -20,9 +20,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from harness import mcap_log, mcap_write  # noqa: E402
-from harness.results import RunResult, Trajectory  # noqa: E402
-from symbolic.description import load_description  # noqa: E402
+from xval.harness import mcap_log, mcap_write  # noqa: E402
+from xval.harness.results import RunResult, Trajectory  # noqa: E402
+from xval.symbolic.description import load_description  # noqa: E402
 
 SIMULATORS = ("reference", "mujoco", "dart", "bullet", "lockstep-mujoco", "lockstep-dart", "lockstep-bullet", "mujoco-rk4")
 DESCRIPTION = Path(__file__).resolve().parents[1] / "symbolic" / "robots" / "scara_pendulum.toml"
@@ -48,7 +48,7 @@ def synthetic_runs(desc, n_instants: int = 600, n_sims: int = 8, dt: float = 0.0
 
 
 def bench_mcap(n_instants: int = 600, n_sims: int = 8, repeats: int = 5, compression=None) -> dict:
-    """Median wall and CPU time of :func:`harness.mcap_log.write_scenario_mcap`, s, and the file size, bytes."""
+    """Median wall and CPU time of :func:`xval.harness.mcap_log.write_scenario_mcap`, s, and the file size, bytes."""
     desc = load_description(DESCRIPTION)
     runs = synthetic_runs(desc, n_instants, n_sims)
     saved = mcap_write.COMPRESSION

@@ -20,8 +20,8 @@ import statistics
 import time
 from importlib import metadata
 
-from harness.engines.registry import ENGINES
-from harness.sweep import SweepOptions, run_sweep
+from xval.harness.engines.registry import ENGINES
+from xval.harness.sweep import SweepOptions, run_sweep
 
 GRID: dict = {"write": False}
 

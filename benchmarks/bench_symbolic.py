@@ -48,10 +48,10 @@ CHILD = textwrap.dedent(
     task, path = sys.argv[1], sys.argv[2]
     out = {}
     if task == "derive":
-        from symbolic.description import load_description
-        from symbolic.base_parameters import derive_base_parameters
-        from symbolic.sx_dynamics import build_sx_model
-        from symbolic.codegen import build_functions
+        from xval.symbolic.description import load_description
+        from xval.symbolic.base_parameters import derive_base_parameters
+        from xval.symbolic.sx_dynamics import build_sx_model
+        from xval.symbolic.codegen import build_functions
         out["imports"] = time.perf_counter() - t_start
         t0 = time.perf_counter()
         desc = load_description(path)
@@ -73,11 +73,11 @@ CHILD = textwrap.dedent(
     elif task == "flags":
         # compile time of one model's C by flag and by splitting (serial, one compiler at a time)
         import os, subprocess, casadi as ca
-        from symbolic.description import load_description
-        from symbolic.base_parameters import derive_base_parameters
-        from symbolic.sx_dynamics import build_sx_model
-        from symbolic.codegen import build_functions, generate_c
-        from symbolic.compiler import COMMON_FLAGS, compile_units, find_compiler
+        from xval.symbolic.description import load_description
+        from xval.symbolic.base_parameters import derive_base_parameters
+        from xval.symbolic.sx_dynamics import build_sx_model
+        from xval.symbolic.codegen import build_functions, generate_c
+        from xval.symbolic.compiler import COMMON_FLAGS, compile_units, find_compiler
         folder = sys.argv[3]
         desc = load_description(path)
         fns, specs = build_functions(desc, build_sx_model(desc, derive_base_parameters(desc)))
@@ -107,10 +107,10 @@ CHILD = textwrap.dedent(
         out["as built (units in parallel, hot -O1, cold -O0)"] = time.perf_counter() - t
         out["as built, units"] = secs
     elif task == "compile":
-        from symbolic.model import load_model
+        from xval.symbolic.model import load_model
         out["imports"] = time.perf_counter() - t_start
         t0 = time.perf_counter()
-        import symbolic.build  # sympy, casadi: imported by a cold load_model, timed apart
+        import xval.symbolic.build  # sympy, casadi: imported by a cold load_model, timed apart
         out["late_imports"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         m = load_model(path)
@@ -124,7 +124,7 @@ CHILD = textwrap.dedent(
         out["warm_same_process"] = time.perf_counter() - t0
         assert m2.meta["cache_hit"] is True
     elif task == "warm":
-        from symbolic.model import load_model
+        from xval.symbolic.model import load_model
         out["imports"] = time.perf_counter() - t_start
         t0 = time.perf_counter()
         m = load_model(path)
@@ -187,7 +187,7 @@ def evaluation(runs: int, cache: Path) -> dict:
     sys.path.insert(0, str(ROOT))
     import numpy as np
 
-    from symbolic.model import load_model
+    from xval.symbolic.model import load_model
 
     m = load_model(PENDULUM)
     q = np.array([0.1, 1.4, 1.6, 0.05])

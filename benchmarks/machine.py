@@ -6,7 +6,7 @@ import os
 import platform
 from importlib import metadata
 
-from harness.engines.registry import ENGINES  # noqa: E402  (imports no engine)
+from xval.harness.engines.registry import ENGINES  # noqa: E402  (imports no engine)
 
 PACKAGES = (*(e.distribution for e in ENGINES), "control", "casadi", "mcap", "sympy", "numpy", "scipy", "matplotlib")
 

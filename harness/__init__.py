@@ -1,3 +1,5 @@
-"""xval harness: engine adapters, closed-loop runs, comparison, reports and logs."""
+"""xval's harness: engine adapters, closed-loop runs, comparison, reports and logs (``xval.harness``)."""
 
-__version__ = "0.1.0"
+from xval import __version__
+
+__all__ = ["__version__"]

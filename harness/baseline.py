@@ -1,6 +1,6 @@
 """Regression check of a report against a committed baseline.
 
-Every figure the schema declares a :class:`~harness.report_schema.Metric`
+Every figure the schema declares a :class:`xval.harness.report_schema.Metric`
 is compared in its declared direction; nothing is decided by a field's name.
 
 * ``lower``: regresses when ``|new| > |old| (1 + relative) + absolute``;
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
-from harness.report_schema import Metric, Report, SimulatorEntry
-from symbolic.errors import DescriptionError
+from xval.harness.report_schema import Metric, Report, SimulatorEntry
+from xval.symbolic.errors import DescriptionError
 
 #: Declared tolerances of the baseline comparison.
 BASELINE_TOLERANCE = {"relative": 1.0, "absolute": 1e-10}
@@ -159,7 +159,7 @@ def format_regressions(regs: list[Regression]) -> str:
 class FigureChange:
     """One declared figure that differs between two reports.
 
-    ``direction`` is the figure's :class:`~harness.report_schema.Metric`
+    ``direction`` is the figure's :class:`xval.harness.report_schema.Metric`
     direction (``lower``, ``higher``, ``equal``), or ``""`` for a whole entry
     (a simulator, a scenario, a body) that appeared or disappeared;
     ``verdict`` is ``better``, ``worse``, ``changed``, ``added`` or ``removed``.
@@ -231,7 +231,7 @@ def _entry_changes(path: str, old: Any, new: Any) -> Iterator[FigureChange]:
 
 
 def figure_changes(old: Report, new: Report) -> list[FigureChange]:
-    """Every declared figure (see :class:`~harness.report_schema.Metric`) whose value differs from ``old`` to ``new``.
+    """Every declared figure (see :class:`xval.harness.report_schema.Metric`) whose value differs from ``old`` to ``new``.
 
     Volatile and descriptive fields are not figures and are left out; a
     simulator, scenario or body present on one side only is one change.

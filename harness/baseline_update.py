@@ -8,7 +8,7 @@ Rules
   run, and left untouched.  It must lie outside the run folder ``--out``.
 * After the run the baseline becomes byte for byte the run's
   ``report.json``, written atomically; the figures that changed are printed,
-  old -> new with their direction (:func:`harness.baseline.figure_changes`).
+  old -> new with their direction (:func:`xval.harness.baseline.figure_changes`).
   The exit code is 0 even when figures got worse: the update is explicit.
 * A run that disagrees (a simulator beyond its tolerance) is not recorded:
   the baseline is left as it was and the exit code is 1.  Fix the
@@ -20,11 +20,11 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from harness.atomic import write_bytes
-from harness.baseline import load_baseline
-from harness.report_schema import Report
-from symbolic.errors import UsageError, XvalError
-
+from xval.harness.atomic import write_bytes
+from xval.harness.baseline import load_baseline
+from xval.harness.report_schema import Report
+from xval.symbolic.errors import XvalError
+from xval.harness.errors import UsageError
 #: The committed baseline ``--update-baseline`` rewrites when no ``--baseline`` is given.
 DEFAULT_BASELINE = Path("reports/baseline.json")
 

@@ -9,17 +9,17 @@ it:
   joint), or instead of ``Q`` and ``R`` the inputs of Bryson's rule
   ``max_error`` (n, rad or m), ``max_rate`` (n, rad/s or m/s) and
   ``max_torque`` (one per actuated joint, N m or N), any of them;
-* ``[scenarios.<name>]`` — the runs (see :mod:`harness.scenarios`).
+* ``[scenarios.<name>]`` — the runs (see :mod:`xval.harness.scenarios`).
 
 Both tables are optional.  Without ``[controller]`` (or without ``dt``)
-the control period is :data:`harness.defaults.DEFAULT_DT` (0.01 s) and the
+the control period is :data:`xval.harness.defaults.DEFAULT_DT` (0.01 s) and the
 weights come from Bryson's rule with xval's defaults
-(:func:`harness.controller.bryson_weights`: 0.1 rad or 0.05 m, 1 rad/s or
+(:func:`xval.harness.controller.bryson_weights`: 0.1 rad or 0.05 m, 1 rad/s or
 0.5 m/s, and a torque scale ``M_jj(q_op) 10 + 0.1 |G_j(q_op)|``).  Without
 ``[scenarios]`` the robot gets ``hold`` (LQ about ``(x_op, u_op)`` from
 0.05 rad off), ``passive`` (no torque, the same offset, energy conserved)
 and, when every joint is actuated, ``track`` (computed torque along a
-smooth trajectory) -- :func:`harness.scenarios.default_scenarios`.
+smooth trajectory) -- :func:`xval.harness.scenarios.default_scenarios`.
 
 Beside it, in the manner of mujoco_menagerie, the generated engine models
 (``mjcf/<robot>/<robot>.xml``, ``urdf/<robot>/<robot>.urdf``) and the paper
@@ -34,10 +34,10 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from harness.defaults import DEFAULT_DT
-from harness.scenarios import Scenario, default_scenarios, parse_scenarios
-from symbolic.description import RobotDescription, load_description
-from symbolic.errors import DescriptionError
+from xval.harness.defaults import DEFAULT_DT
+from xval.harness.scenarios import Scenario, default_scenarios, parse_scenarios
+from xval.symbolic.description import RobotDescription, load_description
+from xval.symbolic.errors import DescriptionError
 
 _CONTROLLER_KEYS = {"dt", "Q", "R", "max_error", "max_rate", "max_torque"}
 
@@ -172,7 +172,7 @@ def check_bundle(bundle: RobotBundle, model: object | None = None, scenarios: tu
 
     When a chosen scenario uses the LQ controller: the op must be an
     equilibrium of the unactuated joints and ``(A, B)`` controllable (see
-    :func:`harness.controller.design_for`, which raises the same errors; the
+    :func:`xval.harness.controller.design_for`, which raises the same errors; the
     design is cached, so doing it here costs nothing later).
 
     Parameters
@@ -188,7 +188,7 @@ def check_bundle(bundle: RobotBundle, model: object | None = None, scenarios: tu
         bundle.scenario(s)
     if not any(bundle.scenarios[s].controller == "lq" for s in names):
         return
-    from harness.controller import design_for
-    from symbolic.model import load_model
+    from xval.harness.controller import design_for
+    from xval.symbolic.model import load_model
 
     design_for(model if model is not None else load_model(bundle.path), bundle.controller)

@@ -20,16 +20,16 @@ bodies (and quantities) the read-back shows to be wrong.
 
 An engine that cannot be imported is reported as unavailable with its install
 command; it fails the check only when ``CI=true`` in the environment.  Each
-engine is loaded and queried in a worker process (:mod:`harness.isolation`):
+engine is loaded and queried in a worker process (:mod:`xval.harness.isolation`):
 one that crashes, aborts or hangs in its native code is reported as
 ``failed`` with the reason, and fails the check; the other engines are still
 checked.
 
 ``urdf`` / ``mjcf`` check a user's own model file (joints mapped by name)
 against the description: DART and Bullet load the URDF, MuJoCo the MJCF.  A
-file that an engine cannot load raises :class:`~symbolic.errors.DescriptionError`.
+file that an engine cannot load raises :class:`xval.symbolic.errors.DescriptionError`.
 
-The result types and the terminal table are in :mod:`harness.check_result`;
+The result types and the terminal table are in :mod:`xval.harness.check_result`;
 the command line is ``xval check``.
 """
 
@@ -44,14 +44,15 @@ from typing import Any
 
 import numpy as np
 
-from harness.engines import ENGINES, open_engine
-from harness.engines.registry import engines_loading
-from harness.engines.output_capture import capture_fds
-from harness.check_result import TERMS, BodyCheck, CheckResult, EngineCheck
-from harness.isolation import EngineFailed, heartbeat, preload_engine, run_isolated
-from symbolic.description import RobotDescription, load_description
-from symbolic.errors import DescriptionError, EngineUnavailable, XvalError
-from symbolic.model import load_model
+from xval.harness.engines import ENGINES, open_engine
+from xval.harness.engines.registry import engines_loading
+from xval.harness.engines.output_capture import capture_fds
+from xval.harness.check_result import TERMS, BodyCheck, CheckResult, EngineCheck
+from xval.harness.isolation import EngineFailed, heartbeat, preload_engine, run_isolated
+from xval.symbolic.description import RobotDescription, load_description
+from xval.symbolic.errors import DescriptionError, XvalError
+from xval.harness.errors import EngineUnavailable
+from xval.symbolic.model import load_model
 
 #: Engines that load each model format.
 URDF_ENGINES: tuple[str, ...] = engines_loading("urdf")
@@ -279,7 +280,7 @@ def run_check(
     desc_path : str or Path
         The robot description (TOML).
     engines : sequence of str, optional
-        Engines to check.  Default: all of :data:`~harness.engines.ENGINES`,
+        Engines to check.  Default: all of :data:`xval.harness.engines.ENGINES`,
         or, when ``urdf`` / ``mjcf`` is given, only the engines that load
         the given file(s) (DART and Bullet for a URDF, MuJoCo for an MJCF).
     n_states : int

@@ -1,6 +1,6 @@
 """The static check's results: per body, per engine, per run, and the terminal table.
 
-Computed by :mod:`harness.check`; read by the CLI, the report and the JUnit
+Computed by :mod:`xval.harness.check`; read by the CLI, the report and the JUnit
 writer.
 """
 
@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.jsonable import to_jsonable
+from xval.harness.jsonable import to_jsonable
 
 #: Terms compared at every state, in table order.
 TERMS: tuple[str, ...] = ("M", "C qd", "G", "T", "U")

@@ -13,12 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from harness.junit import Suite, check_junit_path, write_junit
-from symbolic.errors import UsageError
-
+from xval.harness.junit import Suite, check_junit_path, write_junit
+from xval.harness.errors import UsageError
 if TYPE_CHECKING:
-    from harness.check_result import CheckResult
-    from harness.report_schema import Report
+    from xval.harness.check_result import CheckResult
+    from xval.harness.report_schema import Report
 
 
 @dataclass(frozen=True)
@@ -37,7 +36,7 @@ class CiOutputs:
             if self.junit is not None:
                 write_junit(self.junit, built, command)
             if self.step_summary is not None:
-                from harness.ci_summary import append_step_summary, markdown
+                from xval.harness.ci_summary import append_step_summary, markdown
 
                 append_step_summary(self.step_summary, markdown(title, verdict, built, sections))
         except OSError as exc:  # checked before the run; the disk filled up or the folder went away since
@@ -46,7 +45,7 @@ class CiOutputs:
 
 def prepare(junit: Path | None, out: Path | None = None) -> CiOutputs:
     """Check the ``--junit`` path and ``$GITHUB_STEP_SUMMARY`` before any work (UsageError, exit 2)."""
-    from harness.ci_summary import step_summary_path
+    from xval.harness.ci_summary import step_summary_path
 
     return CiOutputs(check_junit_path(junit, out) if junit is not None else None, step_summary_path())
 
@@ -56,8 +55,8 @@ def prepare(junit: Path | None, out: Path | None = None) -> CiOutputs:
 
 def publish_compare(ci: CiOutputs, report: Report, baseline: Report | None, regressions: list, baseline_text: str = "") -> None:
     """``xval compare``: the scenarios, the static check and, with a baseline, its figures."""
-    from harness import report_sections
-    from harness.junit_cases import compare_suites
+    from xval.harness import report_sections
+    from xval.harness.junit_cases import compare_suites
 
     verdict = "Overall: **all simulators agree**" if report.agrees else "Overall: **✗ DISCREPANCY beyond tolerance**"
     if regressions:
@@ -71,8 +70,8 @@ def publish_compare(ci: CiOutputs, report: Report, baseline: Report | None, regr
 
 def publish_check(ci: CiOutputs, result: CheckResult, linearization: dict | None, ok: bool) -> None:
     """``xval check``: the static check per engine and term, and the linearization."""
-    from harness.junit_cases import check_suites
-    from harness.report_schema import static_check_from_dict
+    from xval.harness.junit_cases import check_suites
+    from xval.harness.report_schema import static_check_from_dict
 
     static = static_check_from_dict(result.to_dict(), "static check")
     verdict = "Overall: **the static check passes**" if ok else "Overall: **✗ the static check fails**"
@@ -81,7 +80,7 @@ def publish_check(ci: CiOutputs, result: CheckResult, linearization: dict | None
 
 def publish_identify(ci: CiOutputs, result: dict) -> None:
     """``xval identify``: per engine and model."""
-    from harness.junit_cases import identify_suites
+    from xval.harness.junit_cases import identify_suites
 
     verdict = "Overall: **every identification within its tolerance**" if result.get("ok") else "Overall: **✗ an identification misses its tolerance**"
     ci.publish("identify", lambda: identify_suites(result), f"xval identify — {result.get('robot', '')}", verdict)
@@ -89,7 +88,7 @@ def publish_identify(ci: CiOutputs, result: dict) -> None:
 
 def publish_sweep(ci: CiOutputs, report: dict) -> None:
     """``xval sweep``: the fitted orders and the Monte Carlo check."""
-    from harness.junit_cases import sweep_suites
+    from xval.harness.junit_cases import sweep_suites
 
     verdict = "Overall: **every fitted order within its band**" if report.get("ok") else "Overall: **✗ a fitted order or the Monte Carlo check fails**"
     ci.publish("sweep", lambda: sweep_suites(report), f"xval sweep — {Path(str(report.get('robot', ''))).stem}", verdict)

@@ -13,10 +13,9 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
-from harness.junit import Suite
-from harness.page import BAD, OK, cell, table
-from symbolic.errors import UsageError
-
+from xval.harness.junit import Suite
+from xval.harness.page import BAD, OK, cell, table
+from xval.harness.errors import UsageError
 ENV = "GITHUB_STEP_SUMMARY"
 #: Failing cases listed in the summary at most (the JUnit file has them all).
 MAX_LISTED = 40

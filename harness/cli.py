@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import sys
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -18,12 +17,13 @@ import click
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from harness.report_schema import Report, ScenarioMetrics, SimulatorEntry
+    from xval.harness.report_schema import Report, ScenarioMetrics, SimulatorEntry
 
-from symbolic.errors import UsageError, XvalError
+from xval.symbolic.errors import XvalError
 
-from harness.defaults import CHECK_STATES, DEFAULT_SUBSTEPS, MAX_DURATION_S, REPORT_STATIC_STATES, STATIC_TOLERANCE
-from harness.engines.registry import ENGINE_NAMES, ENGINES, engine_spec, engines_loading
+from xval.harness.errors import UsageError
+from xval.harness.defaults import CHECK_STATES, DEFAULT_SUBSTEPS, MAX_DURATION_S, REPORT_STATIC_STATES, STATIC_TOLERANCE
+from xval.harness.engines.registry import ENGINE_NAMES, ENGINES, engine_spec, engines_loading
 
 #: xval's own simulator (the symbolic model with error control) and every engine.
 SIMULATORS = ("reference", *ENGINE_NAMES)
@@ -64,7 +64,7 @@ def _integrators(value: str | None, engines: tuple[str, ...]) -> dict[str, str]:
 
 
 def _default_robot() -> Path:
-    from symbolic.model import DEFAULT_ROBOT
+    from xval.symbolic.model import DEFAULT_ROBOT
 
     return DEFAULT_ROBOT
 
@@ -88,7 +88,7 @@ def _writable_folder(path: Path) -> Path:
     parent that cannot be written, a folder another xval run is writing, and
     a non-empty folder xval did not write (see harness/run_folder.py).
     """
-    from harness.run_folder import claim, release
+    from xval.harness.run_folder import claim, release
 
     claim(path)
     ctx = click.get_current_context(silent=True)
@@ -128,10 +128,10 @@ def derive(robot: Path | None, as_json: bool, rebuild: bool, quiet: bool = False
       xval derive
       xval derive symbolic/robots/scara_pendulum_paper.toml --json
     """
-    from symbolic.model import load_model
-    from symbolic.paper_check import paper_check
+    from xval.symbolic.model import load_model
+    from xval.symbolic.paper_check import paper_check
 
-    from harness.progress import Progress, wanted
+    from xval.harness.progress import Progress, wanted
 
     robot = robot or _default_robot()
     with Progress("derive", enabled=wanted(quiet)) as progress:
@@ -214,13 +214,13 @@ def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt:
       xval check
       xval check --urdf my_copy.urdf --json
     """
-    from harness.check import run_check
-    from harness.check_result import format_table
+    from xval.harness.check import run_check
+    from xval.harness.check_result import format_table
 
-    from harness.ci_outputs import prepare, publish_check
+    from xval.harness.ci_outputs import prepare, publish_check
 
     engines = _split(engines_opt, ENGINE_NAMES, "engines") if engines_opt else None
-    from harness.progress import Progress, wanted
+    from xval.harness.progress import Progress, wanted
 
     ci = prepare(junit)
     with_lin = linearization and urdf is None and mjcf is None
@@ -229,7 +229,7 @@ def check(robot: Path | None, urdf: Path | None, mjcf: Path | None, engines_opt:
         res = run_check(robot or _default_robot(), engines=engines, n_states=states, seed=seed, tol=tol, urdf=urdf, mjcf=mjcf)
         lin = None
         if with_lin:
-            from harness.linearization_check import format_summary, linearization_ok, run_linearization_check
+            from xval.harness.linearization_check import format_summary, linearization_ok, run_linearization_check
 
             progress("linearization (A, B) and holding torque")
             lin = run_linearization_check(robot or _default_robot(), engines=[e for e in (engines or ENGINE_NAMES) if res.engines.get(e) is not None and res.engines[e].available])
@@ -277,8 +277,8 @@ def compare(robot, engines_opt, scenario_opt, duration, substeps, integrator, ou
       xval compare --baseline reports/baseline.json --junit reports/junit.xml
       xval compare --update-baseline                 # record this run as reports/baseline.json
     """
-    from harness.bundle import check_bundle, load_bundle
-    from harness.compare import CompareOptions, run_compare
+    from xval.harness.bundle import check_bundle, load_bundle
+    from xval.harness.compare import CompareOptions, run_compare
 
     sims = _split(engines_opt, SIMULATORS, "simulators")
     robot = robot or _default_robot()
@@ -294,21 +294,21 @@ def compare(robot, engines_opt, scenario_opt, duration, substeps, integrator, ou
         raise UsageError(f"--timeout must be positive, got {timeout}")
     base = None
     if update_baseline:
-        from harness.baseline_update import DEFAULT_BASELINE, check_target
+        from xval.harness.baseline_update import DEFAULT_BASELINE, check_target
 
         baseline = baseline or DEFAULT_BASELINE
         base = check_target(baseline, out)
     elif baseline is not None:
-        from harness.baseline import load_baseline
+        from xval.harness.baseline import load_baseline
 
         base = load_baseline(baseline)
-    from harness.ci_outputs import prepare, publish_compare
+    from xval.harness.ci_outputs import prepare, publish_compare
 
     ci = prepare(junit, out)
     _writable_folder(out)
     total = len(scen_names) * len(sims) + (1 if static_states else 0)
     live_hook = _open_live(live, live_port, mcap_engine_steps)
-    from harness.progress import Progress, wanted
+    from xval.harness.progress import Progress, wanted
 
     bar = Progress("compare", total, enabled=wanted(quiet))
     try:
@@ -325,8 +325,8 @@ def compare(robot, engines_opt, scenario_opt, duration, substeps, integrator, ou
     regressions = []
     baseline_text = ""
     if update_baseline:  # an explicit update: exit 0 when figures changed, but a disagreeing run is not recorded
-        from harness.baseline import figure_changes, format_changes
-        from harness.baseline_update import write_baseline
+        from xval.harness.baseline import figure_changes, format_changes
+        from xval.harness.baseline_update import write_baseline
 
         if report.agrees:
             baseline_text = format_changes(figure_changes(base, report)) if base is not None else f"baseline: {baseline} is new"
@@ -335,7 +335,7 @@ def compare(robot, engines_opt, scenario_opt, duration, substeps, integrator, ou
         else:
             baseline_text = f"baseline {baseline} NOT updated: the run disagrees beyond tolerance; fix the discrepancy first"
     elif base is not None:
-        from harness.baseline import compare_to_baseline, format_regressions
+        from xval.harness.baseline import compare_to_baseline, format_regressions
 
         regressions = compare_to_baseline(report, base)
         baseline_text = format_regressions(regressions)
@@ -360,7 +360,7 @@ def _open_live(live: bool, port: int | None, engine_steps: bool):
         if port is not None:
             raise UsageError("--live-port needs --live")
         return None
-    from harness.live_view import DEFAULT_PORT, open_live
+    from xval.harness.live_view import DEFAULT_PORT, open_live
 
     return open_live(DEFAULT_PORT if port is None else port, engine_steps=engine_steps)
 
@@ -388,7 +388,7 @@ def summary_table(report: Report) -> str:
     lines = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     verdicts = [f"  {name}: {e.verdict.summary}" for name, e in report.engines.items()]
-    from harness.report_sections import paper_verdict
+    from xval.harness.report_sections import paper_verdict
 
     tail = [paper_verdict(report)]
     generated = sorted({str(e.model_path) for e in report.engines.values() if e.model_source and "generated" in e.model_source and e.model_path})
@@ -407,8 +407,8 @@ def report(run_dir: Path) -> None:
     Example:
       xval report reports/latest
     """
-    from harness.report import render
-    from harness.run_folder import is_xval_run, updating
+    from xval.harness.report import render
+    from xval.harness.run_folder import is_xval_run, updating
 
     if not (run_dir / "report.json").is_file():
         raise UsageError(f"{run_dir} holds no report.json; give a folder written by `xval compare`")
@@ -436,7 +436,7 @@ def log_summary(file: Path) -> None:
     Example:
       xval log summary reports/latest/lq.mcap
     """
-    from harness.mcap_log import format_summary, summarize
+    from xval.harness.mcap_log import format_summary, summarize
 
     if not file.is_file():
         raise UsageError(f"{file} does not exist")
@@ -473,9 +473,9 @@ def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, durat
       xval sweep --scheduler tcp://127.0.0.1:8786 --perturb 0.05 --samples 4
     Exit 1 when a fitted order is outside its band or the Monte Carlo check disagrees.
     """
-    from harness.bundle import load_bundle
-    from harness.sweep import SweepOptions, orders_table, run_sweep
-    from harness.sweep_grid import swept_integrator_names
+    from xval.harness.bundle import load_bundle
+    from xval.harness.sweep import SweepOptions, orders_table, run_sweep
+    from xval.harness.sweep_grid import swept_integrator_names
 
     engines = _split(engines_opt, ENGINE_NAMES, "engines")
     integrators = _split(integrators_opt, swept_integrator_names(), "integrators") if integrators_opt is not None else None
@@ -499,14 +499,14 @@ def sweep(robot, engines_opt, integrators_opt, substeps_opt, scenario_opt, durat
         raise UsageError(f"--samples must be >= 0, got {samples}")
     bundle = load_bundle(robot or _default_robot())
     scen_names = _split(scenario_opt, tuple(bundle.scenarios), "scenarios") if scenario_opt else None
-    from harness.bundle import check_bundle
+    from xval.harness.bundle import check_bundle
 
     check_bundle(bundle, scenarios=scen_names)  # op equilibrium, controllability: exit 2 before the out folder is claimed
-    from harness.ci_outputs import prepare, publish_sweep
+    from xval.harness.ci_outputs import prepare, publish_sweep
 
     ci = prepare(junit, out)
     _writable_folder(out)
-    from harness.progress import Progress, wanted
+    from xval.harness.progress import Progress, wanted
 
     with Progress("sweep", enabled=wanted(quiet)) as progress:
         rep = run_sweep(SweepOptions(robot=robot, engines=engines, integrators=integrators, substeps=subs, scenarios=scen_names, duration=duration, jobs=jobs, scheduler=scheduler, perturb=perturb, samples=samples, seed=seed, out=out, progress=progress))
@@ -545,7 +545,7 @@ def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json, j
       xval identify                                   # all engines, both models, noise study
       xval identify --engines mujoco --model dynamic --noise 0
     """
-    from harness.identify import identify as run_identify
+    from xval.harness.identify import identify as run_identify
 
     engines = _split(engines_opt, ENGINE_NAMES, "engines")
     if model_opt not in ("dynamic", "energy", "both"):
@@ -558,11 +558,11 @@ def identify(robot, engines_opt, model_opt, noise_opt, duration, out, as_json, j
         raise UsageError(f"--noise levels must be finite and >= 0, got {noise_opt!r}")
     if not duration > 0:
         raise UsageError(f"--duration must be positive, got {duration}")
-    from harness.ci_outputs import prepare, publish_identify
+    from xval.harness.ci_outputs import prepare, publish_identify
 
     ci = prepare(junit, out)
     _writable_folder(out)
-    from harness.progress import Progress, wanted
+    from xval.harness.progress import Progress, wanted
 
     with Progress("identify", enabled=wanted(quiet)) as progress:
         res = run_identify(robot or _default_robot(), engines, model_opt, tuple(v for v in noise if v > 0), out, duration=duration, progress=progress)
@@ -606,7 +606,7 @@ def view(run_dir: Path, port: int, speed: float, once: bool) -> None:
       xval view reports/latest
       xval view reports/latest --port 8766 --speed 0.5
     """
-    from harness.live_view import LiveServer, check_speed, run_streams
+    from xval.harness.live_view import LiveServer, check_speed, run_streams
 
     pace = check_speed(speed)
     streams = list(run_streams(run_dir))
@@ -637,6 +637,12 @@ def main(argv: list[str] | None = None) -> None:
         click.echo(f"xval: error: {exc}", err=True)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
+        click.echo("xval: interrupted; no partial files were left under their final names", err=True)
+        sys.exit(130)
+    except ImportError as exc:
+        if not isinstance(exc.__context__, KeyboardInterrupt):
+            raise
+        # Ctrl-C inside an import surfaces as "initialization failed": it is still an interruption
         click.echo("xval: interrupted; no partial files were left under their final names", err=True)
         sys.exit(130)
     except click.exceptions.Exit as exc:

@@ -19,23 +19,23 @@ from typing import Any
 
 import numpy as np
 
-from harness import __version__
-from harness.atomic import write_text
-from harness.controller import LQController, design_for
-from harness.metrics import control_effort, energy_balance, model_energy_gap, trajectory_errors
-from harness.results import RunResult
-from harness.run_files import write_run_files
-from harness.bundle import load_bundle
-from harness.interrupts import SigintLatch
-from harness.defaults import DEFAULT_SUBSTEPS
-from harness.engines.registry import ENGINE_NAMES, ENGINES, engine_spec
-from harness.scenarios import Scenario
-from harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, start_engine, run_lockstep, run_reference, scheme_for
-from symbolic.errors import DescriptionError, XvalError
-from symbolic.model import DEFAULT_ROBOT, load_model
-from harness.jsonable import to_jsonable
-from harness.report_codec import decode, encode
-from harness.report_schema import (
+from xval.harness import __version__
+from xval.harness.atomic import write_text
+from xval.harness.controller import LQController, design_for
+from xval.harness.metrics import control_effort, energy_balance, model_energy_gap, trajectory_errors
+from xval.harness.results import RunResult
+from xval.harness.run_files import write_run_files
+from xval.harness.bundle import load_bundle
+from xval.harness.interrupts import SigintLatch
+from xval.harness.defaults import DEFAULT_SUBSTEPS
+from xval.harness.engines.registry import ENGINE_NAMES, ENGINES, engine_spec
+from xval.harness.scenarios import Scenario
+from xval.harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, start_engine, run_lockstep, run_reference, scheme_for
+from xval.symbolic.errors import DescriptionError, XvalError
+from xval.symbolic.model import DEFAULT_ROBOT, load_model
+from xval.harness.jsonable import to_jsonable
+from xval.harness.report_codec import decode, encode
+from xval.harness.report_schema import (
     BaseParameter,
     Config,
     Controller,
@@ -61,7 +61,7 @@ from harness.report_schema import (
 REFERENCE = "reference"
 ALL_SIMULATORS = (REFERENCE, *ENGINE_NAMES)
 
-#: Declared tolerances of the verdict (see :class:`harness.report_schema.Tolerances`).
+#: Declared tolerances of the verdict (see :class:`xval.harness.report_schema.Tolerances`).
 TOLERANCES = Tolerances()
 
 
@@ -127,7 +127,7 @@ def _scenario_metrics(run: RunResult, ref: RunResult | None, twin: RunResult | N
     if scenario.expect == "stabilize" and full_length and m.final_error_from_op_rad is not None:
         m.stabilized = m.final_error_from_op_rad <= TOLERANCES.stabilize_final_error_rad
     if scenario.trajectory is not None:
-        from harness.computed_torque import tracking_error
+        from xval.harness.computed_torque import tracking_error
 
         m.tracking_error_rad = tracking_error(traj.t, traj.x, scenario.trajectory, op[:n])
         if scenario.expect == "track" and full_length:
@@ -199,7 +199,7 @@ def _e(v: float | None) -> str:
 def run_compare(opts: CompareOptions) -> Report:
     """Run everything, write the run folder, and return the typed report.
 
-    Ctrl-C always stops the run (:class:`harness.interrupts.SigintLatch`): it
+    Ctrl-C always stops the run (:class:`xval.harness.interrupts.SigintLatch`): it
     is raised again before the next run starts and before anything is written.
     """
     with SigintLatch() as latch:
@@ -241,6 +241,12 @@ def _run_compare(opts: CompareOptions, latch: SigintLatch) -> Report:
     ref_extra: dict[str, dict[str, Any]] = {}
     engines = [e for e in opts.simulators if e != "reference"]
     t = time.perf_counter()
+    # what the reference imports, imported before the engine workers start: a
+    # Ctrl-C while they run then lands in this process's own loop, never
+    # inside an import (which would turn it into an ImportError)
+    import casadi  # noqa: F401
+    import scipy.integrate  # noqa: F401
+
     for s in scen:
         # the engines run side by side in their workers while this process
         # integrates the reference; results do not depend on the overlap
@@ -281,12 +287,9 @@ def _run_compare(opts: CompareOptions, latch: SigintLatch) -> Report:
     if engines and opts.static_states > 0:
         opts.progress("static check")
         t = time.perf_counter()
-        try:
-            from harness.check import run_check
+        from xval.harness.check import run_check
 
-            static = run_check(opts.robot, engines=tuple(engines), n_states=opts.static_states).to_dict()
-        except ImportError:
-            static = {}
+        static = run_check(opts.robot, engines=tuple(engines), n_states=opts.static_states).to_dict()
         timings["static_check"] = time.perf_counter() - t
 
     report = _build_report(opts, model, desc, controller, scen, runs, twins, ref_extra, static, dt)
@@ -297,8 +300,8 @@ def _run_compare(opts: CompareOptions, latch: SigintLatch) -> Report:
 
 
 def _build_report(opts, model, desc, controller: LQController | None, scen, runs, twins, ref_extra, static, dt: float | None = None) -> Report:
-    """The typed report of the run (see :mod:`harness.report_schema`)."""
-    from symbolic.paper_check import paper_check
+    """The typed report of the run (see :mod:`xval.harness.report_schema`)."""
+    from xval.symbolic.paper_check import paper_check
 
     static_check = static_check_from_dict(static) if static else None
     engines_out: dict[str, SimulatorEntry] = {}
@@ -408,27 +411,21 @@ def _write_files(tmp: Path, opts, report, runs, twins, desc, controller, timings
     report_text = report.to_json()
     if opts.mcap:
         t = time.perf_counter()
-        try:
-            from harness.mcap_log import write_scenario_mcap
+        from xval.harness.mcap_log import write_scenario_mcap
 
-            meta = _mcap_metadata(report)
-            for scen_name, sims in runs.items():
-                all_runs = list(sims.values()) + _unique(twins[scen_name].values())
-                write_scenario_mcap(tmp / f"{scen_name}.mcap", scen_name, all_runs, desc, metadata=meta, attachments={"report.json": report_text.encode()}, engine_steps=opts.engine_steps, layout=True)
-        except ImportError:
-            pass
+        meta = _mcap_metadata(report)
+        for scen_name, sims in runs.items():
+            all_runs = list(sims.values()) + _unique(twins[scen_name].values())
+            write_scenario_mcap(tmp / f"{scen_name}.mcap", scen_name, all_runs, desc, metadata=meta, attachments={"report.json": report_text.encode()}, engine_steps=opts.engine_steps, layout=True)
         timings["mcap"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t_start
     report.timings_s = timings
     write_text(tmp / "report.json", report.to_json())
     if opts.render:
         t = time.perf_counter()
-        try:
-            from harness.report import render
+        from xval.harness.report import render
 
-            render(tmp)
-        except ImportError:
-            pass
+        render(tmp)
         timings["render"] = time.perf_counter() - t
 
 
@@ -452,6 +449,6 @@ def _unique(runs) -> list[RunResult]:
 
 def _publishing(out: Path):
     """The run folder's publishing transaction: written aside, swapped in whole, never over a user's files."""
-    from harness.run_folder import publishing
+    from xval.harness.run_folder import publishing
 
     return publishing(out, "compare")

@@ -6,8 +6,8 @@ the simulator's own state and held until ``t_{k+1}`` (as the LQ law is)::
     tau = M(q) (qdd_d + Kp (q_d - q) + Kd (qd_d - qd)) + h(q, qd)
 
 with ``h = C(q, qd) qd + V qd + G(q)`` (the model's ``bias``) and
-``Kp = w^2``, ``Kd = 2 zeta w`` (:data:`harness.defaults.TRACK_OMEGA`,
-:data:`harness.defaults.TRACK_ZETA`): with a perfect model and continuous
+``Kp = w^2``, ``Kd = 2 zeta w`` (:data:`xval.harness.defaults.TRACK_OMEGA`,
+:data:`xval.harness.defaults.TRACK_ZETA`): with a perfect model and continuous
 control the error obeys ``e'' + Kd e' + Kp e = 0``; what remains is the hold.
 """
 
@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from harness.defaults import TRACK_OMEGA, TRACK_ZETA
-from harness.scenarios import Trajectory
+from xval.harness.defaults import TRACK_OMEGA, TRACK_ZETA
+from xval.harness.scenarios import Trajectory
 
 
 def computed_torque(model: Any, trajectory: Trajectory, *, omega: float = TRACK_OMEGA, zeta: float = TRACK_ZETA) -> Callable[[float, np.ndarray], np.ndarray]:

@@ -3,7 +3,7 @@
 The continuous linearization ``(A, B)`` at the operating point comes from the
 symbolic model; it is discretised with a zero-order hold (``control.c2d``) and
 the discrete LQ gain is computed by ``control.dlqr``.  The law is List 6's,
-about the operating point and its holding torque (:mod:`harness.operating_point`)::
+about the operating point and its holding torque (:mod:`xval.harness.operating_point`)::
 
     u = u_op + [F (x - op); 0; 0]      held constant over each control period
 
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.atomic import write_text
+from xval.harness.atomic import write_text
 
 
 
@@ -218,7 +218,7 @@ def design_lq_cached(
     """
     import hashlib
 
-    from symbolic.cache import cache_root
+    from xval.symbolic.cache import cache_root
 
     h = hashlib.sha256()
     u_op = np.zeros(A.shape[0] // 2) if u_op is None else np.asarray(u_op, float)
@@ -251,17 +251,17 @@ def bryson_weights(model: Any, weights: Any) -> tuple[tuple[float, ...], tuple[f
     ``e_i`` of each state, ``R_jj = 1 / u_j^2`` for the largest acceptable
     torque deviation ``u_j`` of each input.  ``e`` and ``u`` are the bundle's
     ``max_error``, ``max_rate`` and ``max_torque`` when given, else
-    (:mod:`harness.defaults`) 0.1 rad or 0.05 m on a joint, 1 rad/s or
+    (:mod:`xval.harness.defaults`) 0.1 rad or 0.05 m on a joint, 1 rad/s or
     0.5 m/s on its rate, and ``u_j = M_jj(q_op) * 10 + 0.1 |G_j(q_op)|``:
     every joint then closes near 10 rad/s.
 
     Parameters
     ----------
     model : CompiledModel
-    weights : harness.bundle.ControllerWeights
+    weights : xval.harness.bundle.ControllerWeights
         With the joint types (``joint_kinds``; none given: every joint revolute).
     """
-    from harness import defaults as D
+    from xval.harness import defaults as D
 
     if weights.Q is not None and weights.R is not None:
         return tuple(weights.Q), tuple(weights.R), "the bundle's [controller] Q and R"
@@ -289,7 +289,7 @@ def design_for(model: Any, weights: Any) -> LQController:
     ----------
     model : CompiledModel
         The robot's compiled model (its ``linearization()`` at ``op``).
-    weights : harness.bundle.ControllerWeights
+    weights : xval.harness.bundle.ControllerWeights
         Control period and LQ weights (or Bryson's inputs) from the bundle,
         with the file and the joints named in errors.
 
@@ -299,7 +299,7 @@ def design_for(model: Any, weights: Any) -> LQController:
         When the op is not an equilibrium of the unactuated joints, or
         ``(A, B)`` is not controllable.
     """
-    from harness.operating_point import check_controllable, check_equilibrium
+    from xval.harness.operating_point import check_controllable, check_equilibrium
 
     where = getattr(weights, "file", "") or model.name
     u_op = check_equilibrium(model, where, getattr(weights, "joint_names", ()) or None)

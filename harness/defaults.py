@@ -1,7 +1,7 @@
 """Defaults every command shares, written once.
 
 Robot-specific settings (control period, LQ weights, scenarios) are not here:
-they live in the robot's bundle (:mod:`harness.bundle`).
+they live in the robot's bundle (:mod:`xval.harness.bundle`).
 """
 
 from __future__ import annotations

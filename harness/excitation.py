@@ -55,9 +55,9 @@ from typing import Any
 
 import numpy as np
 
-from symbolic.description import RobotDescription
-from symbolic.errors import DescriptionError
-from symbolic.model import CompiledModel
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.errors import DescriptionError
+from xval.symbolic.model import CompiledModel
 
 F0 = 0.1          # Hz, base frequency
 HARMONICS = 5

@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from harness.excitation import Excitation
-from symbolic.description import RobotDescription
-from symbolic.model import CompiledModel
+from xval.harness.excitation import Excitation
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.model import CompiledModel
 
 #: Tracking gains of the computed-torque outer loop, 1/s^2 and 1/s.
 KP = 100.0
@@ -82,9 +82,9 @@ def tracking_torque(model: CompiledModel, ex: Excitation, q: np.ndarray, qd: np.
 def run_excitation(engine_name: str, desc: RobotDescription, model: CompiledModel, ex: Excitation, *, duration: float, dt: float,
                    substeps: int, integrator: str | None = None) -> ExcitationRun:
     """Track the excitation in one engine for ``duration`` s at control period ``dt`` s; see the module notes."""
-    from harness.engines import open_engine
-    from harness.engines.registry import engine_spec
-    from harness.isolation import heartbeat
+    from xval.harness.engines import open_engine
+    from xval.harness.engines.registry import engine_spec
+    from xval.harness.isolation import heartbeat
 
     own = engine_spec(engine_name).capabilities.own_forward_dynamics
     h = dt / substeps

@@ -18,9 +18,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from symbolic.errors import UsageError
-
-
+from xval.harness.errors import UsageError
 class RunFolderBusy(UsageError):
     """Another xval process is writing the same output folder (exit 2)."""
 

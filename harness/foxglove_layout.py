@@ -17,7 +17,7 @@ The file is in the form the Foxglove app exports and imports: ``configById`` (pa
 built with the official SDK's typed layout classes (:mod:`foxglove.layouts`), whose
 fields are the app's panel settings; the panel title is the app's
 ``foxglovePanelTitle`` key.  Series colours are the simulators' colours of
-:func:`harness.mcap_scene.simulator_colour` (a lock-step twin dashed, in a lighter tint).
+:func:`xval.harness.mcap_scene.simulator_colour` (a lock-step twin dashed, in a lighter tint).
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ import foxglove.layouts as fl
 import numpy as np
 from mcap.reader import make_reader
 
-from harness.atomic import write_text
-from harness.mcap_scene import TWIN_PREFIX, simulator_colour, simulator_label
+from xval.harness.atomic import write_text
+from xval.harness.mcap_scene import TWIN_PREFIX, simulator_colour, simulator_label
 
 __all__ = ["LAYOUT_SUFFIX", "layout_for", "layout_from_mcap", "layout_path", "write_layout"]
 

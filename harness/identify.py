@@ -3,12 +3,12 @@
 If the base parameters derived symbolically are right, least squares on any
 engine's data recovers exactly the values the derivation computes from the
 physical parameters, and fails in the expected way when the model is made
-wrong on purpose (:func:`harness.identify_fit.negative_controls`).
+wrong on purpose (:func:`xval.harness.identify_fit.negative_controls`).
 
 Any serial robot of 1-12 joints, fully or under-actuated: the excitation is
-optimised for it (:mod:`harness.excitation`), tracked in each engine in a
-worker process (:mod:`harness.excitation_run`, :mod:`harness.isolation`) and
-regressed on (:mod:`harness.identify_fit`).  What identification needs to
+optimised for it (:mod:`xval.harness.excitation`), tracked in each engine in a
+worker process (:mod:`xval.harness.excitation_run`, :mod:`xval.harness.isolation`) and
+regressed on (:mod:`xval.harness.identify_fit`).  What identification needs to
 know about an engine (integrator, substeps, declared tolerances, whether it
 has its own forward dynamics) comes from its registry entry; the control
 period and the paper relations come from the robot's bundle.
@@ -25,16 +25,17 @@ from typing import Any
 
 import numpy as np
 
-from harness.atomic import write_text
-from harness.engines.registry import ENGINE_NAMES, engine_spec
-from harness.excitation import DURATION, Excitation, excitation_problem, optimize_excitation
-from harness.excitation_run import ExcitationRun, run_excitation
-from harness.identify_fit import MODELS, estimate, negative_controls, noise_study
-from harness.isolation import EngineFailed, preload_engine, run_isolated
-from harness.progress import silent
-from symbolic.description import RobotDescription
-from symbolic.errors import EngineUnavailable, UsageError, XvalError
-from symbolic.model import CompiledModel
+from xval.harness.atomic import write_text
+from xval.harness.engines.registry import ENGINE_NAMES, engine_spec
+from xval.harness.excitation import DURATION, Excitation, excitation_problem, optimize_excitation
+from xval.harness.excitation_run import ExcitationRun, run_excitation
+from xval.harness.identify_fit import MODELS, estimate, negative_controls, noise_study
+from xval.harness.isolation import EngineFailed, preload_engine, run_isolated
+from xval.harness.progress import silent
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.errors import XvalError
+from xval.harness.errors import EngineUnavailable, UsageError
+from xval.symbolic.model import CompiledModel
 
 DEFAULT_NOISE = (1e-5, 1e-4, 1e-3)
 
@@ -54,8 +55,8 @@ def printed_relations(desc: RobotDescription) -> list[dict[str, Any]]:
     """
     if "relations" not in desc.paper:
         return []
-    from symbolic.expressions import ExpressionProblem, parse_formula
-    from symbolic.paper_check import paper_check
+    from xval.symbolic.expressions import ExpressionProblem, parse_formula
+    from xval.symbolic.paper_check import paper_check
 
     out = []
     for rel in paper_check(desc.path):
@@ -91,12 +92,12 @@ def identify(robot: str | Path | None = None, engines: tuple[str, ...] = ENGINE_
     """Optimise the excitation, run it in each engine, identify, and write ``identification.json`` (and .html).
 
     ``excitation_cache``: a dict in which optimised excitations are looked up
-    and kept (see :func:`harness.excitation.optimize_excitation`); None
+    and kept (see :func:`xval.harness.excitation.optimize_excitation`); None
     optimises afresh.  ``progress`` is called with a short message as each
-    stage starts (see :mod:`harness.progress`).
+    stage starts (see :mod:`xval.harness.progress`).
     """
-    from harness.bundle import load_bundle
-    from symbolic.model import DEFAULT_ROBOT, load_model
+    from xval.harness.bundle import load_bundle
+    from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
     which = _check_options(tuple(engines), model, tuple(noise), duration)
     robot = Path(robot or DEFAULT_ROBOT)
@@ -117,7 +118,7 @@ def identify(robot: str | Path | None = None, engines: tuple[str, ...] = ENGINE_
         "schema": "xval.identification/2", "robot": cm.name, "n": cm.n, "actuated": list(cm.actuated), "base_names": cm.base_names,
         "true_values": {n: float(v) for n, v in zip(cm.base_names, cm.a)},
         "derivation": {b["name"]: b["expression"] for b in cm.meta["base_parameters"]},
-        "condition_number": {"before": ex.cond_before, "after": ex.cond_after, "of": "proxy regressor (see harness.excitation)"},
+        "condition_number": {"before": ex.cond_before, "after": ex.cond_after, "of": "proxy regressor (see xval.harness.excitation)"},
         "excitation": {**ex.as_dict(), "duration_s": duration, "dt_s": dt},
         "tolerances": {e: {m: tolerance(e, m) for m in which} for e in engines},
         "engine_settings": {e: _settings(e) for e in engines},
@@ -185,16 +186,16 @@ def _settings(engine: str) -> dict[str, Any]:
 def _write_outputs(out: Path, cm: CompiledModel, result: dict[str, Any], runs: dict[str, ExcitationRun]) -> None:
     """identification.json and .html into ``out``; into a compare run, its report re-rendered with the section.
 
-    The files are added through :func:`harness.run_folder.updating`: the run
+    The files are added through :func:`xval.harness.run_folder.updating`: the run
     folder and its manifest change as a whole or not at all.
     """
-    from harness.run_folder import updating
+    from xval.harness.run_folder import updating
 
     with updating(out, "identify") as work:
         write_text(work / "identification.json", json.dumps(result, indent=1, allow_nan=False, default=_json_default))
         write_text(work / "identification.html", html_fragment(cm, result, runs))
         if (work / "report.json").is_file():  # a compare run: add the section to its report
-            from harness.report import render
+            from xval.harness.report import render
 
             render(work)
 
@@ -220,8 +221,8 @@ def _agreement(cm: CompiledModel, res: dict[str, Any]) -> dict[str, Any]:
 
 def html_fragment(cm: CompiledModel, result: dict[str, Any], runs: dict[str, ExcitationRun]) -> str:
     """``identification.html``: the identification page in the shared template, the torque plot embedded."""
-    from harness.identify_page import identification_markdown
-    from harness.page import to_html
+    from xval.harness.identify_page import identification_markdown
+    from xval.harness.page import to_html
 
     png = _torque_plot(cm, result, runs)
     name = "identification_torque.png"
@@ -240,7 +241,7 @@ def _torque_plot(cm: CompiledModel, result: dict[str, Any], runs: dict[str, Exci
     run = runs[e]
     if "dynamic" not in result["engines"].get(e, {}):
         return None
-    from harness import plots
+    from xval.harness import plots
 
     a = np.nan_to_num(np.array([np.nan if (v := result["engines"][e]["dynamic"]["estimates"][n]) is None else v for n in cm.base_names], dtype=float))
     pred = np.einsum("kij,j->ki", cm.phi_d_many(run.q[:-1], run.qd[:-1], run.qdd), a)

@@ -2,7 +2,7 @@
 
 * dynamic model: ``phi_d(q, qd, qdd) a = tau`` stacked over every control
   period, each acceleration paired with the state and torque it was computed
-  at (:mod:`harness.excitation_run`);
+  at (:mod:`xval.harness.excitation_run`);
 * energy model: ``(phi_e(q_k+1, qd_k+1) - phi_e(q_k, qd_k)) a = W_k`` with
   ``W_k = tau_k . (q_k+1 - q_k)``, exact because the torque is held over the
   interval.  Viscous friction does not enter the Hamiltonian: its columns are
@@ -37,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from harness.excitation_run import ExcitationRun
-from symbolic.model import CompiledModel
+from xval.harness.excitation_run import ExcitationRun
+from xval.symbolic.model import CompiledModel
 
 MODELS = ("dynamic", "energy")
 #: Singular values of the column-scaled regressor below this fraction of the largest count as zero.

@@ -1,4 +1,4 @@
-"""The identification section: Markdown from ``identification.json`` (see :mod:`harness.identify`).
+"""The identification section: Markdown from ``identification.json`` (see :mod:`xval.harness.identify`).
 
 The same text is the body of ``identification.html`` (with the torque plot)
 and a section of the comparison report when identification ran into a
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from harness.page import BAD, OK, cell, code, num, table
+from xval.harness.page import BAD, OK, cell, code, num, table
 
 MODELS = ("dynamic", "energy")
 

@@ -17,7 +17,7 @@ picklable result.  When the worker does not return, the job raises
   however long a single engine step is).
 
 An exception the job raises is raised again in the caller, with its type and
-attributes (a :class:`~symbolic.errors.DescriptionError` stays one), so the
+attributes (a :class:`xval.symbolic.errors.DescriptionError` stays one), so the
 callers keep the meaning they had in-process.  A ``KeyboardInterrupt`` in the
 worker is raised in the caller; one in the caller kills the worker first.
 
@@ -40,7 +40,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from symbolic.errors import XvalError
+from xval.symbolic.errors import XvalError
 
 T = TypeVar("T")
 
@@ -123,7 +123,7 @@ def heartbeat() -> None:
 def preload_engine(name: str) -> None:
     """Import an engine's adapter in this process, so that every worker inherits it (errors are left to the job)."""
     try:
-        from harness.engines import _adapter_class
+        from xval.harness.engines import _adapter_class
 
         _adapter_class(name)
     except Exception:  # unavailable or unknown: the job reports it with its reason
@@ -287,6 +287,20 @@ class IsolatedJob:
         msg: tuple[Any, ...] | None = None
         try:
             while msg is None:
+                # first what the worker already sent (heartbeats queue up while
+                # another job is being waited for), then the clocks
+                while msg is None and conn.poll(0):
+                    try:
+                        got = conn.recv()
+                    except (EOFError, OSError):  # the worker died without a result
+                        proc.join()
+                        raise EngineFailed(_death(proc.exitcode, time.monotonic() - start)) from None
+                    if got[0] == "beat":
+                        last_beat = time.monotonic()
+                    else:
+                        msg = got
+                if msg is not None:
+                    break
                 now = time.monotonic()
                 if deadline is not None and now >= deadline:
                     _kill(proc)
@@ -295,17 +309,7 @@ class IsolatedJob:
                     _kill(proc)
                     raise EngineFailed(Failure("hung", f"hung: no progress for {stall:g} s; the engine process was stopped", time.monotonic() - start))
                 wait = min(x for x in (0.25, (deadline or now + 1.0) - now, last_beat + stall - now))
-                if not conn.poll(max(wait, 0.0)):
-                    continue
-                try:
-                    got = conn.recv()
-                except (EOFError, OSError):  # the worker died without a result
-                    proc.join()
-                    raise EngineFailed(_death(proc.exitcode, time.monotonic() - start)) from None
-                if got[0] == "beat":
-                    last_beat = time.monotonic()
-                else:
-                    msg = got
+                conn.poll(max(wait, 0.0))
             proc.join()
         except BaseException:  # KeyboardInterrupt included: never leave a worker behind
             _kill(proc)

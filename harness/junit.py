@@ -1,7 +1,7 @@
 """JUnit XML for CI systems: the typed test cases of a command and their writer.
 
 A command's results become :class:`Suite` objects holding :class:`Case`
-objects (built in :mod:`harness.junit_cases`); :func:`write_junit` writes
+objects (built in :mod:`xval.harness.junit_cases`); :func:`write_junit` writes
 them as one ``<testsuites>`` document that validates against the Apache Ant
 JUnit schema (windyroad ``JUnit.xsd``), the strictest of the widely used
 JUnit schemas, so every CI consumer (GitHub, GitLab, Jenkins) reads it:
@@ -15,7 +15,7 @@ JUnit schemas, so every CI consumer (GitHub, GitLab, Jenkins) reads it:
   figure of a passing case is listed in its suite's ``<system-out>`` (the
   schema allows no output inside a test case).
 
-The file is written atomically (:mod:`harness.atomic`).  :func:`check_junit_path`
+The file is written atomically (:mod:`xval.harness.atomic`).  :func:`check_junit_path`
 is called before a command starts: a path that cannot be written, or an
 existing file that is not a JUnit report written by xval, is refused with
 exit 2 and nothing is run.
@@ -33,9 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from harness.atomic import write_bytes
-from symbolic.errors import UsageError
-
+from xval.harness.atomic import write_bytes
+from xval.harness.errors import UsageError
 Outcome = Literal["passed", "failure", "skipped"]
 #: The ``<property>`` that marks a JUnit file as written by xval (xval overwrites only such a file).
 GENERATOR = "generator"

@@ -1,4 +1,4 @@
-"""The JUnit test cases of each command, from its results (see :mod:`harness.junit`).
+"""The JUnit test cases of each command, from its results (see :mod:`xval.harness.junit`).
 
 Each case mirrors one criterion the command's exit code is decided on, with
 the tolerance the command uses, so a CI system shows the same verdict the
@@ -25,14 +25,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from harness.baseline import BASELINE_TOLERANCE, Regression
-from harness.junit import Case, Suite, judged
-from harness.report_schema import Report, ScenarioMetrics, SimulatorEntry, StaticCheck
+from xval.harness.baseline import BASELINE_TOLERANCE, Regression
+from xval.harness.junit import Case, Suite, judged
+from xval.harness.report_schema import Report, ScenarioMetrics, SimulatorEntry, StaticCheck
 
 
 def _install(engine: str, reason: str) -> str:
     """``reason``, with the engine's install command when it does not name one."""
-    from harness.engines.registry import engine_spec
+    from xval.harness.engines.registry import engine_spec
 
     try:
         cmd = engine_spec(engine).install
@@ -169,10 +169,10 @@ def linearization_suite(lin: dict[str, Any], prefix: str = "xval.check.lineariza
 
     Judged as ``xval check``'s exit code judges it: the worse of
     ``A_rel_to_step`` and ``B_rel`` against the declared tolerance
-    (:data:`harness.linearization_check.LINEARIZATION_TOLERANCE`, recorded in
+    (:data:`xval.harness.linearization_check.LINEARIZATION_TOLERANCE`, recorded in
     the result); an engine that could not be differentiated fails.
     """
-    from harness.linearization_check import LINEARIZATION_TOLERANCE
+    from xval.harness.linearization_check import LINEARIZATION_TOLERANCE
 
     suite = Suite(prefix)
     for name, r in lin.get("engines", {}).items():
@@ -235,7 +235,7 @@ def sweep_suites(rep: dict[str, Any]) -> list[Suite]:
     suites = [orders]
     mc = rep.get("monte_carlo")
     if mc:
-        from harness.check import run_check
+        from xval.harness.check import run_check
 
         tol = float((run_check.__kwdefaults__ or {}).get("tol", 0.0))  # run_sample checks with run_check's default
         s = Suite("xval.sweep.monte_carlo")

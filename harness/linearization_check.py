@@ -38,7 +38,7 @@ relative to the step's size (``A_rel_to_step``, ``B_rel``), and a verdict
 against :data:`LINEARIZATION_TOLERANCE` (``ok``), which counts in
 ``xval check``'s exit code.
 Each engine is loaded and differentiated in a worker process
-(:mod:`harness.isolation`): one that crashes, aborts or hangs there is
+(:mod:`xval.harness.isolation`): one that crashes, aborts or hangs there is
 reported with ``failed: true`` and its reason, and the others still run.
 """
 
@@ -51,13 +51,13 @@ from typing import Any
 
 import numpy as np
 
-from harness.engines import ENGINES, open_engine
-from harness.isolation import EngineFailed, heartbeat, preload_engine, run_isolated
-from harness.operating_point import holding_torque
-from symbolic.description import load_description
-from symbolic.errors import EngineUnavailable, UsageError
-from symbolic.model import CompiledModel, load_model
-from harness.jsonable import to_jsonable
+from xval.harness.engines import ENGINES, open_engine
+from xval.harness.isolation import EngineFailed, preload_engine, run_isolated
+from xval.harness.operating_point import holding_torque
+from xval.symbolic.description import load_description
+from xval.harness.errors import EngineUnavailable, UsageError
+from xval.symbolic.model import CompiledModel, load_model
+from xval.harness.jsonable import to_jsonable
 
 #: Default step: the paper's control period 8.4 ms divided into 8 engine steps.
 DEFAULT_TIMESTEP = 0.0084 / 8
@@ -128,137 +128,37 @@ def symbolic_discrete(model: CompiledModel, h: float, integrator: str) -> tuple[
 
 
 # ---------------------------------------------------------------------- engine side
-def _central_differences(
-    step: Any, x0: np.ndarray, tau0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Jacobians of a one-step map ``step(x, tau)`` in x and in the actuated torques, by centred differences."""
-    n = len(x0) // 2
-    Ad = np.empty((2 * n, 2 * n))
-    for i in range(2 * n):
-        dx = np.zeros(2 * n)
-        dx[i] = eps_x
-        Ad[:, i] = (step(x0 + dx, tau0) - step(x0 - dx, tau0)) / (2 * eps_x)
-        heartbeat()
-    Bd = np.empty((2 * n, len(act)))
-    for c, j in enumerate(act):
-        du = np.zeros(n)
-        du[j] = eps_u
-        Bd[:, c] = (step(x0, tau0 + du) - step(x0, tau0 - du)) / (2 * eps_u)
-    return Ad, Bd
-
-
-def _fd_step(eng: Any, x0: np.ndarray, tau0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centred differences of one adapter step about ``(x0, tau0)``: ``reset(x)``, ``apply(tau)``, ``step(1)``, ``state()``."""
-    n = len(x0) // 2
-
-    def step(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        eng.apply(tau)
-        eng.reset(x[:n], x[n:])
-        eng.step(1)
-        q, qd = eng.state()
-        return np.concatenate([q, qd])
-
-    Ad, Bd = _central_differences(step, x0, tau0, act, eps_x, eps_u)
-    eng.apply(tau0)
-    return Ad, Bd
-
-
-def _mujoco(eng: Any, x0: np.ndarray, tau0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float) -> dict[str, Any]:
-    """MuJoCo: ``mjd_transitionFD`` for A; B (and a second A) by centred differences of ``mj_step`` in ``qfrc_applied``."""
-    import mujoco
-
-    m, d = eng.model, eng.data
-    n = len(x0) // 2
-    dadr = eng.dof_addresses
-    qadr = eng.qpos_addresses
-    if m.nq != m.nv:
-        raise UsageError("linearization check: the MJCF has ball or free joints (nq != nv); only hinge/slide joints are supported")
-    eng.apply(tau0)  # qfrc_applied: mjd_transitionFD differentiates about the holding torque
-    eng.reset(x0[:n], x0[n:])
-    rk4 = int(m.opt.integrator) == int(mujoco.mjtIntegrator.mjINT_RK4)
-    A_mjd = None
-    if not rk4:  # mjd_transitionFD raises "RK4 integrator is not supported"
-        nx = 2 * m.nv + m.na
-        A_full = np.zeros((nx, nx))
-        B_full = np.zeros((nx, m.nu))
-        mujoco.mjd_transitionFD(m, d, eps_x, True, A_full, None if m.nu == 0 else B_full, None, None)
-        idx = np.concatenate([dadr, m.nv + dadr])  # tangent-space position index = dof index for hinge/slide
-        A_mjd = A_full[np.ix_(idx, idx)]
-    # By hand: reset the full state, set qfrc_applied, one mj_step.
-    scratch = mujoco.MjData(m)
-
-    def step(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        mujoco.mj_resetData(m, scratch)
-        scratch.qpos[qadr] = x[:n]
-        scratch.qvel[dadr] = x[n:]
-        scratch.qfrc_applied[dadr] = tau
-        mujoco.mj_step(m, scratch)
-        return np.concatenate([scratch.qpos[qadr], scratch.qvel[dadr]])
-
-    A_hand, Bd = _central_differences(step, x0, tau0, act, eps_x, eps_u)
-    if A_mjd is None:
-        method_A = (
-            f"mjd_transitionFD does not support RK4 (MuJoCo {mujoco.__version__}): centred differences of mj_step "
-            f"(RK4) in [qpos, qvel], eps={eps_x:g}"
-        )
-    else:
-        method_A = f"mujoco.mjd_transitionFD(eps={eps_x:g}, centred); state [qpos, qvel], na = {int(m.na)}"
-    return {
-        "Ad": A_hand if A_mjd is None else A_mjd,
-        "Bd": Bd,
-        "A_by_hand": A_hand,
-        "nu": int(m.nu),
-        "method_A": method_A,
-        "method_B": (
-            f"the MJCF has no actuators (nu = 0), so mjd_transitionFD gives no B: centred differences of mj_step "
-            f"in qfrc_applied (eps={eps_u:g} N m)"
-            if m.nu == 0
-            else f"centred differences of mj_step in qfrc_applied (eps={eps_u:g} N m); the MJCF's {int(m.nu)} "
-            "actuators' B (w.r.t. ctrl) is not used"
-        ),
-    }
-
-
 #: The lock-step scheme (engine registry ``twin``) each symbolic discretization is the Jacobian of.
 _TWIN_OF = {"euler": "semi-implicit-euler", "rk4": "rk4"}
 
 
 def _integrator_for(engine: str, scheme: str) -> str | None:
-    """The engine's integrator whose step the symbolic ``scheme`` reproduces (None: the engine's default).
+    """The engine's integrator whose step the symbolic ``scheme`` reproduces (default first), or None if it has none.
 
     An error-controlled default (Drake's RK3) has no one-step map to compare
     with; the registry's fixed-step integrator of the same scheme is used
     instead (Drake's semi-explicit Euler for ``"euler"``).
     """
-    from harness.engines.registry import engine_spec
+    from xval.harness.engines.registry import engine_spec
 
-    spec = engine_spec(engine)
-    if engine == "mujoco" and scheme in spec.integrator_names:
-        return scheme
-    if spec.integrator(None).twin == _TWIN_OF[scheme]:
-        return None
-    for i in spec.integrators:
-        if i.twin == _TWIN_OF[scheme]:
-            return i.name
-    return None
+    return next((i.name for i in engine_spec(engine).integrators if i.twin == _TWIN_OF[scheme]), None)
+
+
+def _scheme_for(engine: str, asked: str) -> str:
+    """The symbolic discretization an engine is compared with: the one asked for if it has it, else Euler."""
+    return asked if _integrator_for(engine, asked) is not None else "euler"
 
 
 def _engine_jacobians(
     name: str, desc: Any, h: float, scheme: str, x0: np.ndarray, tau0: np.ndarray, act: Sequence[int], eps_x: float, eps_u: float
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One engine's discrete ``(Ad, Bd)`` with their methods, and its ``info()`` (the job of a worker)."""
+    """One engine's discrete ``(Ad, Bd)`` from its adapter's ``step_jacobian``, with the methods, and its ``info()`` (a worker's job)."""
     eng = open_engine(name, desc, timestep=h, integrator=_integrator_for(name, scheme))
     try:
-        if name == "mujoco":
-            r = _mujoco(eng, x0, tau0, act, eps_x, eps_u)
-        else:
-            Ad, Bd = _fd_step(eng, x0, tau0, act, eps_x, eps_u)
-            r = {
-                "Ad": Ad,
-                "Bd": Bd,
-                "method_A": f"centred differences of one adapter step (reset, apply, step(1), state), eps={eps_x:g}",
-                "method_B": f"centred differences of one adapter step in the applied force, eps={eps_u:g} N m",
-            }
+        j = eng.step_jacobian(x0, tau0, act, eps_x, eps_u)
+        r: dict[str, Any] = {"Ad": j.Ad, "Bd": j.Bd, "method_A": j.method_A, "method_B": j.method_B}
+        if j.cross_check is not None:
+            r["A_by_hand"] = j.cross_check
         return r, eng.info()
     finally:
         eng.close()
@@ -283,9 +183,9 @@ def run_linearization_check(
     timestep : float
         Engine step ``h``, s.
     integrator : str
-        MuJoCo's integrator, ``"euler"`` or ``"rk4"``; DART and Bullet
-        always use semi-implicit Euler and are compared with the Euler
-        discretization.
+        The symbolic discretization, ``"euler"`` or ``"rk4"``; each engine
+        runs its integrator of that scheme (registry ``twin``), and an engine
+        without one is compared with the Euler discretization.
     engines : sequence of str
         Engines to compare.
     eps_x, eps_u : float
@@ -314,13 +214,13 @@ def run_linearization_check(
     tau0 = holding_torque(model)  # the same (x_op, u_op) as the controller and the symbolic (A, B)
     act = list(model.actuated)
     sym: dict[str, dict[str, Any]] = {}
-    for scheme in sorted({integrator, "euler"} if any(e != "mujoco" for e in engines) else {integrator}):
+    for scheme in sorted({_scheme_for(e, integrator) for e in engines} or {integrator}):
         Ad, Bd, method = symbolic_discrete(model, h, scheme)
         sym[scheme] = {"Ad": Ad, "Bd": Bd, "method": method}
 
     out_engines: dict[str, dict[str, Any]] = {}
     for name in engines:
-        scheme = integrator if name == "mujoco" else "euler"
+        scheme = _scheme_for(name, integrator)
         te = time.perf_counter()
         preload_engine(name)  # imported once here, inherited by the worker
         try:
@@ -385,7 +285,7 @@ def format_summary(result: dict[str, Any]) -> str:
     tol = result.get("tolerance", LINEARIZATION_TOLERANCE)
     tau = ", ".join(f"{v:.4g}" for v in np.asarray(result.get("tau_op", []), dtype=float))
     lines = [
-        f"discrete linearization at the operating point and its holding torque u_op = [{tau}], h = {result['timestep']:.6g} s, MuJoCo integrator {result['integrator']}",
+        f"discrete linearization at the operating point and its holding torque u_op = [{tau}], h = {result['timestep']:.6g} s, discretization {result['integrator']}",
         f"{'engine':9}  {'reference':9}  {'max|dAd|':>9}  {'max|dBd|':>9}  {'A rel':>8}  {'B rel':>8}  verdict (tolerance {tol:g} relative to the step)",
     ]
     for name, r in result["engines"].items():

@@ -5,7 +5,7 @@ The server is the official ``foxglove-sdk`` (:func:`foxglove.start_server`), bou
 subprotocols ``foxglove.sdk.v1`` and ``foxglove.sdk.v1.1`` and refuses the older name
 ``foxglove.websocket.v1`` (HTTP 400).  It sends the
 same topics, schemas and message bytes as the scenario's MCAP file
-(:func:`harness.mcap_write.scenario_log`), each at its log time (the simulation time,
+(:func:`xval.harness.mcap_write.scenario_log`), each at its log time (the simulation time,
 from 0 s), and broadcasts that time (``Capability.Time``) so that Foxglove's clock
 is the simulation clock.
 
@@ -35,9 +35,8 @@ from typing import Any, Self
 import foxglove
 from foxglove.websocket import Capability
 
-from harness.results import RunResult
-from symbolic.errors import UsageError
-
+from xval.harness.results import RunResult
+from xval.harness.errors import UsageError
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "LiveCompare", "LivePortInUse", "LiveServer", "Stream", "check_speed", "open_live",
            "run_streams", "stream_of_log"]
 
@@ -84,8 +83,8 @@ class Stream:
 
 def stream_of_log(scenario: str, runs: list[RunResult], desc: Any, *, engine_steps: bool = False) -> Stream:
     """The stream of one scenario's runs: the channels and messages its MCAP file gets."""
-    from harness.mcap_schema import schema_bytes
-    from harness.mcap_write import scenario_log
+    from xval.harness.mcap_schema import schema_bytes
+    from xval.harness.mcap_write import scenario_log
 
     log = scenario_log(scenario, runs, desc, engine_steps=engine_steps)
     return Stream(scenario, [(t, s, schema_bytes(s)) for t, s in log.channels], log.messages)
@@ -114,7 +113,7 @@ def run_streams(run: str | Path) -> Iterator[Stream]:
     """
     import json
 
-    from harness.mcap_validity import looks_like_mcap
+    from xval.harness.mcap_validity import looks_like_mcap
 
     run = Path(run)
     hint = "give a run folder written by `xval compare`, e.g. reports/latest"
@@ -283,7 +282,7 @@ class LiveServer:
 class LiveCompare:
     """The ``xval compare --live`` hook: each finished scenario is streamed in a background thread.
 
-    Call it with ``(scenario, runs, desc)`` (:attr:`harness.compare.CompareOptions.on_scenario`);
+    Call it with ``(scenario, runs, desc)`` (:attr:`xval.harness.compare.CompareOptions.on_scenario`);
     :meth:`close` waits until everything queued has been sent.  Before each scenario it
     waits up to ``wait_s`` for a viewer to subscribe (none connected: that long per scenario).
     """

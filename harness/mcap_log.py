@@ -20,10 +20,10 @@ the field is optional; a whole transform is dropped otherwise) and written as ``
 ``xval.*`` messages.  Every ``joint_states`` message also carries the exact control instant as
 an extra field ``t`` (s), because the nanosecond log time is not float-exact.
 
-The roles live in their own modules: the schemas in :mod:`harness.mcap_schema`, the JSON
-encoding in :mod:`harness.mcap_json`, the TF tree, scene and colours in
-:mod:`harness.mcap_scene`, the messages per topic in :mod:`harness.mcap_messages` and the
-writer in :mod:`harness.mcap_write` (re-exported here).  This module reads files back.
+The roles live in their own modules: the schemas in :mod:`xval.harness.mcap_schema`, the JSON
+encoding in :mod:`xval.harness.mcap_json`, the TF tree, scene and colours in
+:mod:`xval.harness.mcap_scene`, the messages per topic in :mod:`xval.harness.mcap_messages` and the
+writer in :mod:`xval.harness.mcap_write` (re-exported here).  This module reads files back.
 """
 
 from __future__ import annotations
@@ -40,9 +40,9 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
 
-from harness.mcap_schema import OWN_SCHEMAS
-from harness.mcap_validity import looks_like_mcap, record_problems, summary_crc_problem
-from harness.mcap_write import COMPRESSION, RUN_METADATA, RUNS_METADATA, write_scenario_mcap
+from xval.harness.mcap_schema import OWN_SCHEMAS
+from xval.harness.mcap_validity import looks_like_mcap, record_problems, summary_crc_problem
+from xval.harness.mcap_write import COMPRESSION, RUN_METADATA, RUNS_METADATA, write_scenario_mcap
 
 __all__ = [
     "COMPRESSION",

@@ -1,7 +1,7 @@
 """The MCAP messages of one simulator's run: one function per topic.
 
 Topics (under ``/<sim>/``): ``joint_states``, ``joint_states_fine``, ``tf``, ``scene``,
-``controller``, ``energy`` (from :func:`harness.metrics.energy_series`) and ``error``.
+``controller``, ``energy`` (from :func:`xval.harness.metrics.energy_series`) and ``error``.
 Each function returns ``(log_time_ns, topic, data)`` triples; floats are written by
 ``repr`` (bit-exact on reading back) and non-finite numbers are left out of Foxglove
 messages or written as ``null`` in the ``xval.*`` ones.
@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from harness.mcap_json import ENCODE, Slot, log_time_ns, rows, stamp, template
-from harness.mcap_scene import Shapes, frame_transforms, scene_update, simulator_colour, simulator_label
-from harness.metrics import energy_series
-from harness.results import Trajectory
+from xval.harness.mcap_json import ENCODE, Slot, log_time_ns, rows, stamp, template
+from xval.harness.mcap_scene import Shapes, frame_transforms, scene_update, simulator_colour, simulator_label
+from xval.harness.metrics import energy_series
+from xval.harness.results import Trajectory
 
 __all__ = ["Message", "simulator_messages"]
 
@@ -164,8 +164,8 @@ def simulator_messages(
 ) -> tuple[list[tuple[str, str]], list[Message]]:
     """Channels ``(topic, schema)`` and messages of simulator ``sim``'s trajectory ``tr``.
 
-    ``chain`` and ``shapes`` are :func:`~symbolic.kinematics.numeric_chain` and
-    :func:`~harness.mcap_scene.link_shapes` of ``desc``; ``ref`` is the reference
+    ``chain`` and ``shapes`` are :func:`xval.symbolic.kinematics.numeric_chain` and
+    :func:`xval.harness.mcap_scene.link_shapes` of ``desc``; ``ref`` is the reference
     trajectory (``/<sim>/error``), ``engine_steps`` adds ``joint_states_fine``.
     """
     if not sim or "/" in sim or sim == "world":

@@ -11,7 +11,7 @@ never from parameter or robot names.  In its own frame ``i`` each link shows
   axes; a point mass as a sphere.  A uniform rod is drawn as that rod, a
   uniform box as that box.
 
-Colours come from the engine registry (:mod:`harness.engines.registry`); a
+Colours come from the engine registry (:mod:`xval.harness.engines.registry`); a
 lock-step twin ``lockstep-<engine>`` is a lighter tint of its engine's colour
 and the reference is grey.
 """
@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from harness.engines.registry import engine_spec
-from harness.mcap_json import stamp
-from symbolic.kinematics import link_poses
+from xval.harness.engines.registry import engine_spec
+from xval.harness.mcap_json import stamp
+from xval.symbolic.kinematics import link_poses
 
 __all__ = [
     "REFERENCE_RGBA",
@@ -116,7 +116,7 @@ def frame_transforms(chain: list, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     Parameters
     ----------
     chain : list
-        :func:`symbolic.kinematics.numeric_chain` rows.
+        :func:`xval.symbolic.kinematics.numeric_chain` rows.
     q : numpy.ndarray, shape (K, n)
         Joint positions, rad (m).
 
@@ -216,7 +216,7 @@ def scene_update(
     :func:`link_shapes` (computed from ``desc`` and ``chain`` when not given).
     """
     if shapes is None:
-        from symbolic.kinematics import numeric_chain
+        from xval.symbolic.kinematics import numeric_chain
 
         shapes = link_shapes(desc, chain if chain is not None else numeric_chain(desc))
     entities = []

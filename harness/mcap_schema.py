@@ -46,7 +46,7 @@ OWN_SCHEMAS: dict[str, dict[str, Any]] = {
     },
     "xval.Energy": {
         "title": "xval.Energy",
-        "description": "Energy balance at one control instant, J (harness.metrics.energy_series).",
+        "description": "Energy balance at one control instant, J (xval.harness.metrics.energy_series).",
         "type": "object",
         "properties": {
             "timestamp": _STAMP,
@@ -84,5 +84,5 @@ OWN_SCHEMAS: dict[str, dict[str, Any]] = {
 def schema_bytes(name: str) -> bytes:
     """The registered schema text of ``name``: the official Foxglove file, or xval's own schema as JSON."""
     if name in FOXGLOVE_FILES:
-        return resources.files("harness").joinpath("mcap_schemas").joinpath(FOXGLOVE_FILES[name]).read_bytes()
+        return resources.files("xval.harness").joinpath("mcap_schemas").joinpath(FOXGLOVE_FILES[name]).read_bytes()
     return json.dumps(OWN_SCHEMAS[name], sort_keys=True).encode()

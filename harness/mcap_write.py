@@ -1,6 +1,6 @@
 """Write one scenario's runs of every simulator into one MCAP file, atomically.
 
-Each simulator is on its own topics ``/<sim>/...`` (see :mod:`harness.mcap_messages`).
+Each simulator is on its own topics ``/<sim>/...`` (see :mod:`xval.harness.mcap_messages`).
 A lock-step twin is logged under its engine's name, ``/lockstep-<engine>/...``: a twin
 shared by several engines (the same scheme at the same step) is written once under each
 of them, so every engine has its own twin topics and frames.
@@ -27,13 +27,13 @@ from typing import Any
 import numpy as np
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
-from harness.atomic import atomic_open
-from harness.jsonable import to_jsonable
-from harness.mcap_messages import Message, simulator_messages
-from harness.mcap_scene import TWIN_PREFIX, link_shapes
-from harness.mcap_schema import schema_bytes
-from harness.results import RunResult
-from symbolic.kinematics import numeric_chain
+from xval.harness.atomic import atomic_open
+from xval.harness.jsonable import to_jsonable
+from xval.harness.mcap_messages import Message, simulator_messages
+from xval.harness.mcap_scene import TWIN_PREFIX, link_shapes
+from xval.harness.mcap_schema import schema_bytes
+from xval.harness.results import RunResult
+from xval.symbolic.kinematics import numeric_chain
 
 __all__ = ["COMPRESSION", "PROFILE", "RUNS_METADATA", "RUN_METADATA", "LoggedRun", "ScenarioLog", "logged_runs", "scenario_log",
            "write_scenario_mcap"]
@@ -62,7 +62,7 @@ def _is_twin(run: RunResult) -> bool:
 
 def _scheme(info: dict[str, Any]) -> str | None:
     """The lock-step scheme reproducing an engine run (its ``info()``), or None."""
-    from harness.simulate import scheme_for  # the lookup the compare loop uses to pick the twin
+    from xval.harness.simulate import scheme_for  # the lookup the compare loop uses to pick the twin
 
     try:
         return scheme_for(info)
@@ -150,7 +150,7 @@ def _json_text(v: Any) -> str:
 
 
 def _version() -> str:
-    from harness import __version__
+    from xval.harness import __version__
 
     return __version__
 
@@ -198,7 +198,7 @@ def write_scenario_mcap(
         from the runs when not given.  Each twin is logged as ``lockstep-<engine>``.
     layout : bool
         Also write the Foxglove layout ``<stem>.foxglove-layout.json`` next to the file
-        (:mod:`harness.foxglove_layout`), made from the written file's channels.
+        (:mod:`xval.harness.foxglove_layout`), made from the written file's channels.
 
     Returns
     -------
@@ -225,7 +225,7 @@ def write_scenario_mcap(
         if gc_was_enabled:
             gc.enable()
     if layout:
-        from harness.foxglove_layout import write_layout
+        from xval.harness.foxglove_layout import write_layout
 
         write_layout(final)
     return final

@@ -1,6 +1,6 @@
 """Discrepancy metrics between runs: trajectory, control effort and energy balance.
 
-All functions take plain arrays or :class:`~harness.results.Trajectory`
+All functions take plain arrays or :class:`xval.harness.results.Trajectory`
 objects; the summaries return JSON-able dicts (floats, lists), the ``*_series``
 functions arrays per control instant, so they can be tested on synthetic
 trajectories with known answers.  The energy balance is computed once, in
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.results import Trajectory
+from xval.harness.results import Trajectory
 
 
 def _f(v: float) -> float | None:

@@ -4,7 +4,7 @@ Each sample is a copy of the robot's description with its inertial
 parameters scaled by ``U(1 - rel, 1 + rel)`` (a fixed seed), written as TOML
 by ``tomli_w``, checked for physical validity (redrawn otherwise), exported
 to MJCF and URDF, and statically checked against its own symbolic model in
-every engine (:func:`harness.check.run_check`).
+every engine (:func:`xval.harness.check.run_check`).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def perturb_description(data: dict[str, Any], rel: float, rng: random.Random) ->
 
 def physically_valid(path: Path) -> str:
     """'' if every link has mass >= 0 and a positive semi-definite inertia obeying the triangle inequality, else why not."""
-    from symbolic.description import load_description
+    from xval.symbolic.description import load_description
 
     desc = load_description(path)
     for i, link in enumerate(desc.links):
@@ -123,9 +123,9 @@ def run_sample(job: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {"sample": job["index"], "path": str(path), "ok": False, "error": ""}
     t0 = time.perf_counter()
     try:
-        from harness.check import run_check
-        from harness.export import write_mjcf, write_urdf
-        from symbolic.description import load_description
+        from xval.harness.check import run_check
+        from xval.harness.export import write_mjcf, write_urdf
+        from xval.symbolic.description import load_description
 
         desc = load_description(path)
         mjcf, urdf = path.with_suffix(".xml"), path.with_suffix(".urdf")

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from symbolic.errors import DescriptionError
+from xval.symbolic.errors import DescriptionError
 
 #: |u_op| on an unactuated joint below which the op counts as an equilibrium,
 #: relative to the largest holding torque on any joint (absolute floor

@@ -23,7 +23,7 @@ from typing import Any
 
 from markdown_it import MarkdownIt
 
-from harness.atomic import write_bytes
+from xval.harness.atomic import write_bytes
 
 #: Marks a failure in a table cell; its row is highlighted in the HTML.
 BAD = "✗"

@@ -1,7 +1,7 @@
 """Every figure xval draws, as PNG bytes: comparison runs, sweeps, identification.
 
 Simulator colours, labels and line styles come from the engine registry
-(:func:`harness.engines.registry.engine_spec`); xval's own reference is grey
+(:func:`xval.harness.engines.registry.engine_spec`); xval's own reference is grey
 and a lock-step twin ``lockstep-<engine>`` is a lighter tint of its engine's
 colour.  Figures use fixed margins and no layout engine, and the PNGs carry
 no ``Software`` or date metadata, so drawing twice gives the same bytes.
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.engines.registry import ENGINE_NAMES, engine_spec
+from xval.harness.engines.registry import ENGINE_NAMES, engine_spec
 
 DPI = 100
 #: At most this many points per plotted line.
@@ -198,7 +198,7 @@ def joint_angles(scenario: str, runs: dict[str, Any]):
 
 def errors(per_scenario: dict[str, dict[str, Any]]):
     """max over joints of |q − q_ref| against time, one panel per scenario, log scale."""
-    from harness.metrics import error_series
+    from xval.harness.metrics import error_series
 
     fig, axes = new_figure(8.0, 2.6 * len(per_scenario), len(per_scenario), 1, right=LEGEND_W)
     for ax, (scen, runs) in zip(axes, per_scenario.items()):
@@ -223,7 +223,7 @@ def errors(per_scenario: dict[str, dict[str, Any]]):
 
 def residuals(per_scenario: dict[str, dict[str, Any]]):
     """The energy-balance residual |ΔH − W| per control interval, one panel per scenario, log scale."""
-    from harness.metrics import residual_series
+    from xval.harness.metrics import residual_series
 
     fig, axes = new_figure(8.0, 2.6 * len(per_scenario), len(per_scenario), 1, right=LEGEND_W)
     for ax, (scen, runs) in zip(axes, per_scenario.items()):
@@ -272,7 +272,7 @@ def snapshot(desc: Any, traj: Any, scenario: str):
     import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3d projection)
     from matplotlib import colormaps
 
-    from symbolic.kinematics import link_poses, numeric_chain
+    from xval.symbolic.kinematics import link_poses, numeric_chain
 
     n = desc.n
     chain = numeric_chain(desc)

@@ -10,7 +10,7 @@ reads) and the ``<run>/<scenario>/<sim>.npz`` files written by
   against the reference and the energy-balance residual (log scale); a 3-D
   snapshot of the reference run of the first scenario;
 * ``<run>/report.md`` and the self-contained ``<run>/report.html``
-  (:mod:`harness.page`), the sections from :mod:`harness.report_sections`.
+  (:mod:`xval.harness.page`), the sections from :mod:`xval.harness.report_sections`.
 
 The output depends only on the run folder's contents, so rendering twice
 gives byte-identical files.  A simulator without a trajectory (engine
@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from harness import plots, report_sections
-from harness.atomic import write_bytes
-from harness.page import cell, write_page
-from harness.report_schema import Report
+from xval.harness import plots, report_sections
+from xval.harness.atomic import write_bytes
+from xval.harness.page import cell, write_page
+from xval.harness.report_schema import Report
 
 #: The Foxglove how-to appended to every report.
 FOXGLOVE_SECTION = Path(__file__).with_name("mcap_README_section.md")
@@ -37,7 +37,7 @@ FOXGLOVE_SECTION = Path(__file__).with_name("mcap_README_section.md")
 
 def _load_runs(run_dir: Path, scenario: str, sims: list[str]) -> tuple[dict[str, Any], list[str]]:
     """Trajectories of ``sims`` in ``scenario`` that exist; notes for the others."""
-    from harness.run_files import read_npz
+    from xval.harness.run_files import read_npz
 
     out: dict[str, Any] = {}
     notes: list[str] = []
@@ -67,7 +67,7 @@ def _load_desc(report: Report, run_dir: Path) -> tuple[Any, str]:
     for c in candidates:
         if c.is_file():
             try:
-                from symbolic.description import load_description
+                from xval.symbolic.description import load_description
 
                 return load_description(c), ""
             except Exception as exc:
@@ -109,7 +109,7 @@ def _identification(run_dir: Path) -> str:
     path = run_dir / "identification.json"
     if not path.is_file():
         return ""
-    from harness.identify_page import identification_markdown
+    from xval.harness.identify_page import identification_markdown
 
     try:
         result = json.loads(path.read_text(encoding="utf-8"))

@@ -3,7 +3,7 @@
 :func:`decode` builds a dataclass from parsed JSON, checking each value
 against its field's annotation (``float``, ``str``, ``list[X]``,
 ``dict[str, X]``, ``X | None``, nested dataclasses, ``Any``); a wrong or
-missing value raises :class:`~symbolic.errors.DescriptionError` naming the
+missing value raises :class:`xval.symbolic.errors.DescriptionError` naming the
 file and the dotted field.  Keys the schema does not know are ignored (a
 newer writer may add some).  :func:`encode` is the inverse; it can leave out
 the fields whose metadata marks them volatile.
@@ -18,12 +18,12 @@ import typing
 from functools import cache
 from typing import Any, Union, get_args, get_origin
 
-from harness.jsonable import to_jsonable
-from symbolic.errors import DescriptionError
+from xval.harness.jsonable import to_jsonable
+from xval.symbolic.errors import DescriptionError
 
 
 def is_volatile(f: dataclasses.Field) -> bool:
-    """True for a timing or environment field (see :func:`harness.report_schema.volatile`)."""
+    """True for a timing or environment field (see :func:`xval.harness.report_schema.volatile`)."""
     return bool(f.metadata.get("volatile"))
 
 

@@ -1,8 +1,8 @@
 """How a report field declares its role: a metric with a direction, volatile, or descriptive.
 
-Used in :mod:`harness.report_schema` as field defaults, e.g.
-``lockstep_gap_rad: float | None = lower()``; read by :mod:`harness.baseline`
-(metrics) and :mod:`harness.report_codec` (volatile fields).
+Used in :mod:`xval.harness.report_schema` as field defaults, e.g.
+``lockstep_gap_rad: float | None = lower()``; read by :mod:`xval.harness.baseline`
+(metrics) and :mod:`xval.harness.report_codec` (volatile fields).
 """
 
 from __future__ import annotations

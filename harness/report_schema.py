@@ -12,7 +12,7 @@ Every field that holds a figure declares its role once, in its metadata:
 :meth:`Report.to_json` writes schema :data:`SCHEMA_VERSION`;
 :meth:`Report.from_json` reads it and the schema-1 reports of earlier xval
 versions (such as a committed baseline).  The JSON codec is in
-:mod:`harness.report_codec`.
+:mod:`xval.harness.report_codec`.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from harness.report_codec import decode, encode, parse_json
-from harness.report_fields import STATUS_RANK, Metric, higher, info, lower, must_equal, volatile
+from xval.harness.report_codec import decode, encode, parse_json
+from xval.harness.report_fields import STATUS_RANK, Metric, higher, info, lower, must_equal, volatile  # noqa: F401  (Metric: re-exported)
 
 SCHEMA_VERSION = 2
 
@@ -301,7 +301,7 @@ class BodyReadBack:
 
 @dataclass
 class StaticEngine:
-    """The static check of one engine (see :mod:`harness.check`)."""
+    """The static check of one engine (see :mod:`xval.harness.check`)."""
 
     engine: str
     available: bool = info(True)
@@ -406,12 +406,12 @@ class Report:
     @classmethod
     def from_json(cls, text: str, source: str = "report.json") -> "Report":
         """Read a report of schema 1 or 2; DescriptionError naming ``source`` and the field otherwise."""
-        from harness.report_upgrade import upgrade
+        from xval.harness.report_upgrade import upgrade
 
         data = upgrade(parse_json(text, source), source, SCHEMA_VERSION)
         return decode(cls, data, source)  # type: ignore[no-any-return]
 
 
 def static_check_from_dict(data: dict[str, Any], source: str = "static check") -> StaticCheck:
-    """The typed static check from :meth:`harness.check_result.CheckResult.to_dict`."""
+    """The typed static check from :meth:`xval.harness.check_result.CheckResult.to_dict`."""
     return decode(StaticCheck, data, source)  # type: ignore[no-any-return]

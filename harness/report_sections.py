@@ -1,10 +1,10 @@
 """The sections of the comparison report, as Markdown, from the typed report.
 
-Each function takes a :class:`~harness.report_schema.Report` and returns one
+Each function takes a :class:`xval.harness.report_schema.Report` and returns one
 section's Markdown.  Sections iterate over the simulators and scenarios the
 report holds; what a scenario is judged on comes from its own record
 (``expect``, ``declared_duration_s``).  A failure is marked ``✗`` so that the
-page highlights its row (see :mod:`harness.page`).
+page highlights its row (see :mod:`xval.harness.page`).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from __future__ import annotations
 import json
 import math
 
-from harness.page import BAD, OK, cell, code, num, plain, table
-from harness.report_schema import Report, ScenarioConfig
+from xval.harness.page import BAD, OK, cell, code, num, plain, table
+from xval.harness.report_schema import Report, ScenarioConfig
 
 #: What each scenario expectation means, for the reader.
 EXPECTATION_TEXT = {
@@ -55,7 +55,7 @@ def _notes(report: Report):
     """The paper notes (like-for-like file, findings) of the report's description; None when it cannot be read."""
     from pathlib import Path
 
-    from symbolic.paper_check import paper_notes
+    from xval.symbolic.paper_check import paper_notes
 
     path = Path(report.robot.description)
     if not path.is_absolute():

@@ -22,7 +22,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from symbolic.errors import DescriptionError
+from xval.symbolic.errors import DescriptionError
 
 #: Schema-1 simulator keys that schema 2 derives or keeps elsewhere.
 _V1_ENTRY_COPIES = ("trajectory", "energy", "lockstep_gap_rad", "convergence_rad", "cvodes_gap_rad", "lq_final_error_rad", "lq_full_length", "static_check")

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.atomic import atomic_open, write_text
-from harness.results import RunResult, Trajectory
+from xval.harness.atomic import atomic_open, write_text
+from xval.harness.results import RunResult, Trajectory
 
 
 def _table(M: np.ndarray, sep: str) -> str:

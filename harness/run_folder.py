@@ -8,7 +8,7 @@ Rules
 -----
 * xval replaces or removes only a folder it wrote itself: one that carries a
   valid ``.xval-run.json`` and holds only the files it lists, unchanged
-  (:mod:`harness.run_manifest`).  Anything else that is not empty is refused
+  (:mod:`xval.harness.run_manifest`).  Anything else that is not empty is refused
   with exit 2, before any work, and nothing in it is touched.
 * ``/``, the home folder, the current folder and its parents, and the xval
   project folder and its parents are refused before any work.
@@ -53,11 +53,9 @@ from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
-from harness.folder_lock import RunFolderBusy, acquire, release_lock
-from harness.run_manifest import MANIFEST, Manifest, Ownership, build_manifest, inspect_folder, remove_listed, write_manifest
-from symbolic.errors import UsageError
-
-
+from xval.harness.folder_lock import RunFolderBusy, acquire, release_lock
+from xval.harness.run_manifest import MANIFEST, Manifest, Ownership, build_manifest, inspect_folder, remove_listed, write_manifest
+from xval.harness.errors import UsageError
 __all__ = ["RunFolderBusy", "RunFolderRefused", "claim", "release", "recover", "publishing", "updating", "is_xval_run", "normalize"]
 
 

@@ -29,8 +29,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
-from harness import __version__
-from harness.atomic import write_text
+from xval.harness import __version__
+from xval.harness.atomic import write_text
 
 MANIFEST = ".xval-run.json"
 FORMAT = 1

@@ -1,7 +1,7 @@
 """Scenarios: initial state, duration and control mode of a run.
 
 A robot's scenarios are ``[scenarios.<name>]`` tables of its description
-(its bundle, :mod:`harness.bundle`)::
+(its bundle, :mod:`xval.harness.bundle`)::
 
     [scenarios.hold]
     description = "..."            # what it is for
@@ -15,7 +15,7 @@ A robot's scenarios are ``[scenarios.<name>]`` tables of its description
 
 A computed-torque scenario follows ``q_d(t) = q_op + a (1 - cos(2 pi f t))``
 (it starts at rest at the op) under
-``tau = M(q) (qdd_d + Kp e + Kd ed) + h(q, qd)`` (:mod:`harness.computed_torque`).
+``tau = M(q) (qdd_d + Kp e + Kd ed) + h(q, qd)`` (:mod:`xval.harness.computed_torque`).
 ``expect`` is judged only on a run at least as long as the declared duration.
 A bundle with no ``[scenarios]`` gets :func:`default_scenarios`.
 """
@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness import defaults as D
-from symbolic.errors import DescriptionError
+from xval.harness import defaults as D
+from xval.symbolic.errors import DescriptionError
 
 _KEYS = {"description", "duration", "x0_offset", "controller", "expect", "amplitude", "frequency_hz"}
 _OPTIONAL = {"description", "expect", "amplitude", "frequency_hz"}
@@ -112,7 +112,7 @@ def default_trajectory(kinds: list[str]) -> Trajectory:
 
 
 def default_scenarios(kinds: list[str], fully_actuated: bool) -> dict[str, Scenario]:
-    """The scenarios of a bundle that gives none (see :mod:`harness.defaults`).
+    """The scenarios of a bundle that gives none (see :mod:`xval.harness.defaults`).
 
     * ``hold``: LQ about ``(x_op, u_op)`` from an offset of 0.05 rad (m) on
       every joint; expect "stabilize";

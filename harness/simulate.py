@@ -26,13 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from harness.controller import LQController
-from harness.defaults import DEFAULT_SUBSTEPS
-from harness.isolation import EngineFailed, IsolatedJob, heartbeat, isolation_enabled, preload_engine, start_isolated
-from harness.results import RunResult, Trajectory
-from harness.scenarios import Scenario
-from symbolic.errors import EngineUnavailable, XvalError
-from symbolic.model import CompiledModel
+from xval.harness.controller import LQController
+from xval.harness.defaults import DEFAULT_SUBSTEPS
+from xval.harness.isolation import EngineFailed, IsolatedJob, heartbeat, isolation_enabled, preload_engine, start_isolated
+from xval.harness.results import RunResult, Trajectory
+from xval.harness.scenarios import Scenario
+from xval.symbolic.errors import XvalError
+from xval.harness.errors import EngineUnavailable
+from xval.symbolic.model import CompiledModel
 
 #: A state beyond these bounds counts as diverged (rad, rad/s).
 Q_BOUND = 1.0e3
@@ -84,7 +85,7 @@ class RunConfig:
 def _command_fn(controller: LQController | None, scenario: Scenario, model: CompiledModel) -> Callable[[float, np.ndarray], np.ndarray]:
     """The scenario's law as ``command(t, x)``: zero torque, the LQ law, or computed torque (time-dependent)."""
     if scenario.controller == "computed-torque":
-        from harness.computed_torque import computed_torque
+        from xval.harness.computed_torque import computed_torque
 
         if scenario.trajectory is None:
             raise ValueError(f"scenario {scenario.name}: computed torque needs a trajectory")
@@ -273,7 +274,7 @@ def run_engine(
     """One physics engine through its adapter, stepping ``substeps`` per control period.
 
     With ``isolate`` (the default) the engine is loaded and run in a forked
-    worker (:mod:`harness.isolation`): a crash, an abort or a hang in its
+    worker (:mod:`xval.harness.isolation`): a crash, an abort or a hang in its
     native code, or a run past ``cfg.timeout_s`` (killed within
     ``GRACE_S`` of it), comes back as a ``failed`` run with its reason and
     no trajectory.  ``isolate=False`` runs it in this process.
@@ -336,7 +337,7 @@ def _engine_run(
     model_path: str | None,
 ) -> RunResult:
     """:func:`run_engine` in this process."""
-    from harness.engines import open_engine
+    from xval.harness.engines import open_engine
 
     h = cfg.dt / cfg.substeps
     try:
@@ -401,7 +402,7 @@ def _engine_run(
 
 def scheme_for(engine_info: dict) -> str:
     """The lock-step scheme matching an engine's ``info()`` (from the engine registry); KeyError if none."""
-    from harness.engines.registry import twin_scheme
+    from xval.harness.engines.registry import twin_scheme
 
     scheme = twin_scheme(str(engine_info.get("name")), engine_info.get("integrator"))
     if scheme is None:

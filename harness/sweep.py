@@ -1,9 +1,9 @@
 """``xval sweep``: convergence and cost over engines x integrators x step sizes x scenarios.
 
-Every *cell* (engine, integrator, substeps, scenario; :mod:`harness.sweep_grid`)
+Every *cell* (engine, integrator, substeps, scenario; :mod:`xval.harness.sweep_grid`)
 runs one engine with ``substeps`` steps per control period (engine step
 ``h = dt / substeps``) and is measured against the reference (adaptive DOPRI5
-on the symbolic model) by :func:`harness.sweep_worker.run_cell`:
+on the symbolic model) by :func:`xval.harness.sweep_worker.run_cell`:
 
 * ``traj_error_rad``: max |q - q_ref| over the run (rad);
 * ``energy_drift_J``: max |H(t) - H(0)| of the symbolic energy on the
@@ -19,14 +19,14 @@ fixed step) and the robot's bundle (its scenarios, by default all of them).
 The reference is computed **once per scenario in the parent** and its
 trajectory arrays (``t``, ``x``, ``H``; a few hundred rows) are shipped to the
 workers inside each cell's argument.  Cells run in a local process pool or on
-a Dask cluster (:mod:`harness.sweep_pools`); a cell that fails is recorded
+a Dask cluster (:mod:`xval.harness.sweep_pools`); a cell that fails is recorded
 with its error and the others finish.
 
-Convergence orders are fitted per engine-integrator (:mod:`harness.convergence`)
+Convergence orders are fitted per engine-integrator (:mod:`xval.harness.convergence`)
 on the energy drift of the first scenario that expects energy conservation
 (else on the trajectory error of the first scenario), and judged against the
 band of the integrator's nominal order in the registry.  With ``perturb`` the
-Monte Carlo check of :mod:`harness.monte_carlo` runs too.  This module
+Monte Carlo check of :mod:`xval.harness.monte_carlo` runs too.  This module
 orchestrates and writes the output files.
 """
 
@@ -44,8 +44,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from harness.atomic import write_bytes, write_text
-from harness.convergence import (
+from xval.harness.atomic import write_bytes, write_text
+from xval.harness.convergence import (
     ENERGY_ROUNDOFF_REL,
     FLOOR_FACTOR,
     TRAJ_FLOOR_RAD,
@@ -54,20 +54,19 @@ from harness.convergence import (
     fit_orders,
     order_band,
 )
-from harness.engines.registry import ENGINE_NAMES, ENGINES
-from harness.jsonable import to_jsonable
-from harness.progress import silent
-from harness.sweep_grid import (
+from xval.harness.engines.registry import ENGINE_NAMES, ENGINES
+from xval.harness.jsonable import to_jsonable
+from xval.harness.progress import silent
+from xval.harness.sweep_grid import (
     SWEEP_SUBSTEPS,
     Cell,
     cells,
     nominal_orders,
     swept_integrator_names,
 )
-from harness.sweep_pools import executor_label, map_jobs
-from harness.sweep_worker import clear_context, robot_context, run_cell
-from symbolic.errors import UsageError
-
+from xval.harness.sweep_pools import executor_label, map_jobs
+from xval.harness.sweep_worker import clear_context, robot_context, run_cell
+from xval.harness.errors import UsageError
 __all__ = ["ENERGY_ROUNDOFF_REL", "Cell", "SweepOptions", "cells", "fit_order", "order_band", "orders_table", "run_cell", "run_sweep", "write_outputs"]
 
 #: The scenario expectation whose runs conserve energy: orders are fitted on their energy drift.
@@ -80,7 +79,7 @@ class SweepOptions:
 
     ``engines`` default to every engine of the registry, ``integrators`` (a
     filter by name) to every fixed-step integrator, ``substeps`` to
-    :data:`~harness.sweep_grid.SWEEP_SUBSTEPS` (up to an integrator's
+    :data:`xval.harness.sweep_grid.SWEEP_SUBSTEPS` (up to an integrator's
     ``sweep_max_substeps`` in the registry), ``scenarios`` to every scenario
     of the robot's bundle.  ``duration`` (s) overrides every
     scenario's duration; ``perturb`` > 0 adds the Monte Carlo check.
@@ -136,8 +135,8 @@ def run_sweep(opts: SweepOptions) -> dict[str, Any]:
 
 
 def _run(opts: SweepOptions) -> dict[str, Any]:
-    from harness.metrics import energy_balance
-    from harness.simulate import RunConfig, run_reference
+    from xval.harness.metrics import energy_balance
+    from xval.harness.simulate import RunConfig, run_reference
 
     t_start = time.perf_counter()
     robot_arg = str(opts.robot) if opts.robot else ""
@@ -201,7 +200,7 @@ def _run(opts: SweepOptions) -> dict[str, Any]:
         "environment": {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count()},
     }
     if opts.write and opts.out is not None:
-        from harness.run_folder import publishing
+        from xval.harness.run_folder import publishing
 
         out = Path(opts.out)
         with publishing(out, "sweep") as work:  # written aside, swapped in whole, never over a user's files
@@ -220,7 +219,7 @@ def _monte_carlo(opts: SweepOptions, robot: Path) -> tuple[dict[str, Any] | None
     """The Monte Carlo entry of the report (None without ``perturb``) and its wall time, s."""
     if not (opts.perturb > 0 and opts.samples > 0):
         return None, 0.0
-    from harness import monte_carlo
+    from xval.harness import monte_carlo
 
     t = time.perf_counter()
     folder = Path(tempfile.mkdtemp(prefix="xval-sweep-mc-"))
@@ -255,11 +254,11 @@ METRIC_LABELS = {"energy_drift_J": "max |H − H0| (J)", "traj_error_rad": "max 
 
 
 def _figures(report: dict) -> dict[str, bytes]:
-    """``error_vs_h.png`` and ``pareto.png`` (see :mod:`harness.plots`)."""
+    """``error_vs_h.png`` and ``pareto.png`` (see :mod:`xval.harness.plots`)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    from harness import plots
+    from xval.harness import plots
 
     cells_ = [r for r in report["cells"] if r.get("h_s") is not None]
     scen = report["grid"]["scenarios"]
@@ -284,7 +283,7 @@ CAPTIONS = {
 
 def _markdown(report: dict, figs: dict[str, bytes]) -> str:
     """sweep.md: the run, the fitted orders, failed cells, the Monte Carlo study and the figures."""
-    from harness.page import BAD, OK, cell, table
+    from xval.harness.page import BAD, OK, cell, table
 
     t = orders_table(report)
     rows = [[cell(c) for c in r[:-1]] + [OK if r[-1] == "yes" else f"**{BAD}**"] for r in t[1:]]
@@ -304,7 +303,7 @@ def _markdown(report: dict, figs: dict[str, bytes]) -> str:
 
 def _html(report: dict, figs: dict[str, bytes]) -> str:
     """sweep.html: sweep.md in the shared page template, figures embedded."""
-    from harness.page import to_html
+    from xval.harness.page import to_html
 
     return to_html("xval sweep", _markdown(report, figs), figs)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from harness.engines.registry import ENGINES, EngineSpec, IntegratorSpec
+from xval.harness.engines.registry import ENGINES, EngineSpec, IntegratorSpec
 
 #: Engine steps per control period swept by default (engine step h = dt / substeps).
 SWEEP_SUBSTEPS: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64)

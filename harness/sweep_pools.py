@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
-from harness.sweep_grid import Cell
+from xval.harness.sweep_grid import Cell
 
 Job = dict[str, Any]
 
@@ -50,7 +50,7 @@ def map_local(fn: Callable[[Job], Job], jobs: list[Job], n_jobs: int, *, preload
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     if ctx is not None:
-        from harness.isolation import preload_engine
+        from xval.harness.isolation import preload_engine
 
         for name in preload:
             preload_engine(name)

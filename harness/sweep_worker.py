@@ -6,10 +6,10 @@ controller, loaded once per process.  The cache is a
 :func:`functools.lru_cache` keyed by the resolved path *and* the file's
 modification time and size, so an edited description is never served stale
 (a Dask worker outlives a sweep); :func:`clear_context` empties it and
-:func:`harness.sweep.run_sweep` calls it when a sweep ends.  Forked pool
+:func:`xval.harness.sweep.run_sweep` calls it when a sweep ends.  Forked pool
 workers inherit the parent's entry, so they load nothing.
 
-Isolation: the engine run goes through :func:`harness.simulate.run_engine`
+Isolation: the engine run goes through :func:`xval.harness.simulate.run_engine`
 with its default isolation, so it runs in a forked child of the cell worker.
 A crashing engine then costs exactly that cell (``status: failed`` with the
 signal as reason), never the pool: a local ``ProcessPoolExecutor`` whose
@@ -18,9 +18,9 @@ worker is xval's own process.  It costs 20-50 ms per cell (the fork, and
 the engine's lazy set-up redone in each child; measured on two shared cores),
 about 3 s of the default grid's 150 cells on two workers.
 On a Dask cluster the worker is a daemonic process, isolation switches itself
-off (:func:`harness.isolation.isolation_enabled`) and a crash there is the
+off (:func:`xval.harness.isolation.isolation_enabled`) and a crash there is the
 lost task Dask reports, recorded as that cell's failure by
-:mod:`harness.sweep_pools`.
+:mod:`xval.harness.sweep_pools`.
 """
 
 from __future__ import annotations
@@ -36,12 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from harness.bundle import RobotBundle
-from harness.controller import LQController
-from harness.sweep_grid import Cell
-from symbolic.model import CompiledModel
+from xval.harness.bundle import RobotBundle
+from xval.harness.controller import LQController
+from xval.harness.sweep_grid import Cell
+from xval.symbolic.model import CompiledModel
 
-#: Trajectory-error tolerance handed to :func:`harness.metrics.trajectory_errors`
+#: Trajectory-error tolerance handed to :func:`xval.harness.metrics.trajectory_errors`
 #: (it only decides where "agreement" ends; the sweep reports the max error), rad.
 TRAJ_TOL_RAD = 1e-3
 
@@ -67,9 +67,9 @@ class RobotContext:
 
 @functools.lru_cache(maxsize=4)
 def _load(path: str, mtime_ns: int, size: int) -> RobotContext:
-    from harness.bundle import load_bundle
-    from harness.controller import design_for
-    from symbolic.model import load_model
+    from xval.harness.bundle import load_bundle
+    from xval.harness.controller import design_for
+    from xval.symbolic.model import load_model
 
     bundle = load_bundle(path)
     model = load_model(path)
@@ -78,7 +78,7 @@ def _load(path: str, mtime_ns: int, size: int) -> RobotContext:
 
 def robot_context(robot: str | Path) -> RobotContext:
     """The robot's bundle, model and controller ("" = the default robot), loaded once per process and file version."""
-    from symbolic.model import DEFAULT_ROBOT
+    from xval.symbolic.model import DEFAULT_ROBOT
 
     path = Path(robot or DEFAULT_ROBOT).resolve()
     st = path.stat()
@@ -103,7 +103,7 @@ def run_cell(job: dict[str, Any]) -> dict[str, Any]:
     Parameters
     ----------
     job : dict
-        :func:`dataclasses.asdict` of a :class:`~harness.sweep_grid.Cell`
+        :func:`dataclasses.asdict` of a :class:`xval.harness.sweep_grid.Cell`
         plus ``reference``: ``{"t", "x", "H"}`` arrays of the scenario's
         reference run (s, [q, qd], J).
 
@@ -119,9 +119,9 @@ def run_cell(job: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {"key": c.key, "engine": c.engine, "integrator": c.integrator, "substeps": c.substeps, "scenario": c.scenario, "h_s": None, "status": "failed", "error": "", "pid": os.getpid()}
     t0 = time.perf_counter()
     try:
-        from harness.metrics import energy_balance, trajectory_errors
-        from harness.results import Trajectory
-        from harness.simulate import (
+        from xval.harness.metrics import energy_balance, trajectory_errors
+        from xval.harness.results import Trajectory
+        from xval.harness.simulate import (
             RunConfig,
             max_gap,
             run_engine,

@@ -1,3 +1,5 @@
-"""xval symbolic core: descriptions, derivation, base parameters and compiled models."""
+"""xval's symbolic core: descriptions, derivation, base parameters and compiled models (``xval.symbolic``)."""
 
-__version__ = "0.1.0"
+from xval import __version__
+
+__all__ = ["__version__"]

@@ -28,10 +28,10 @@ import numpy as np
 import scipy.linalg
 import sympy as sp
 
-from symbolic.description import RobotDescription
-from symbolic.kinematics import local_transform
-from symbolic.rnea import NumericChain, random_states, regressor_batch
-from symbolic.standard_parameters import LinkParameters, standard_parameter_names, standard_parameters
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.kinematics import local_transform
+from xval.symbolic.rnea import NumericChain, random_states, regressor_batch
+from xval.symbolic.standard_parameters import LinkParameters, standard_parameter_names, standard_parameters
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Cold path of :func:`symbolic.model.load_model`: derive, generate, compile, record."""
+"""Cold path of :func:`xval.symbolic.model.load_model`: derive, generate, compile, record."""
 
 from __future__ import annotations
 
@@ -11,12 +11,13 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from symbolic import __version__
-from symbolic.base_parameters import BaseParameterSet, derive_base_parameters
-from symbolic.codegen import HOT, build_functions, generate_c, save_function
-from symbolic.compiler import COMMON_FLAGS, compile_units, find_compiler
-from symbolic.description import RobotDescription, load_description
-from symbolic.sx_dynamics import build_sx_model
+from xval.symbolic import __version__
+from xval.symbolic.base_parameters import BaseParameterSet, derive_base_parameters
+from xval.symbolic.codegen import HOT, build_functions, generate_c, save_function
+from xval.symbolic.extension import module_name
+from xval.symbolic.compiler import COMMON_FLAGS, compile_units, find_compiler
+from xval.symbolic.description import RobotDescription, load_description
+from xval.symbolic.sx_dynamics import build_sx_model
 
 
 def potential_offset(desc: RobotDescription, energy: Any, base: BaseParameterSet) -> float:
@@ -26,7 +27,7 @@ def potential_offset(desc: RobotDescription, energy: Any, base: BaseParameterSet
     ``energy()`` absolute (zero potential with every mass at the base origin,
     as in the engines).  ``energy`` is the CasADi function ``(q, qd, a) -> [T, U, H]``.
     """
-    from symbolic.kinematics import numeric_chain, numeric_motions
+    from xval.symbolic.kinematics import numeric_chain, numeric_motions
 
     q0 = np.zeros(desc.n)
     g = desc.gravity_values()
@@ -43,7 +44,7 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
     Writes ``model.json`` (metadata, expressions, checks, timings), one
     ``<fn>.casadi`` file per function (CasADi's serialized form, used by the
     fallback evaluator and by CVODES), and with a compiler the C sources
-    (:func:`symbolic.codegen.generate_c`) and ``model.so``.
+    (:func:`xval.symbolic.codegen.generate_c`) and ``model.so``.
     """
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -61,6 +62,10 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
     by_name = {f.name(): f for f in functions}
     n = desc.n
     tau_op = [float(v) for v in np.asarray(by_name["F"](desc.op[:n], desc.op[n:], base.values)).ravel()]
+    # A fingerprint of this model, computed by CasADi: the loader checks that the
+    # compiled library it opened answers with these numbers (never another model's).
+    q_print = np.linspace(0.3, 1.1, n)
+    fingerprint = {"q": q_print.tolist(), "F": [float(v) for v in np.asarray(by_name["F"](q_print, q_print[::-1], base.values)).ravel()]}
     for f in functions:
         save_function(f, folder)
     timings["casadi_functions"] = time.perf_counter() - t
@@ -95,6 +100,8 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
         "op": desc.op.tolist(),
         "backend": backend,
         "library": library_name,
+        "fingerprint": fingerprint,
+        "module": module_name(desc.digest),
         "fallback_reason": fallback_reason,
         # a compiler was wanted and none was found: load_model rebuilds once one appears
         "built_without_compiler": compiler is True and cc is None,

@@ -15,7 +15,7 @@ entry whose files do not match is treated as missing, removed and rebuilt.
 
 Location: ``$XVAL_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/xval``, else
 ``~/.cache/xval``.  A folder that cannot be written raises
-:class:`~symbolic.errors.CacheUnwritable`.
+:class:`xval.symbolic.errors.CacheUnwritable`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from symbolic.errors import CacheUnwritable
+from xval.symbolic.errors import CacheUnwritable
 
 MANIFEST = "manifest.json"
 KEY_FILE = "key.json"

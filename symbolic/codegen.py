@@ -1,13 +1,13 @@
 """Export of the model to CasADi functions and the C sources of a cache entry.
 
 The equations of motion arrive as CasADi ``SX`` graphs
-(:mod:`symbolic.sx_dynamics`); here they become :class:`casadi.Function`
+(:mod:`xval.symbolic.sx_dynamics`); here they become :class:`casadi.Function`
 objects (forward and inverse dynamics, M, F, G, the Coriolis matrix, the
 regressors, energies and the linearization), and CasADi's code generator
 writes them to C.  The sources are split into translation units by how hot
 a function is (see :data:`HOT`), plus a kernel table with flat batch entry
 points (for ``ctypes``) and the CPython entry points of
-:mod:`symbolic.extension`; :mod:`symbolic.compiler` compiles and links them.
+:mod:`xval.symbolic.extension`; :mod:`xval.symbolic.compiler` compiles and links them.
 
 Geometry and gravity (the D-H constants and ``G``) are fixed at their
 numeric values; the base parameters ``a`` stay an input, so one compiled
@@ -21,8 +21,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from symbolic.description import RobotDescription
-from symbolic.sx_dynamics import SXModel
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.sx_dynamics import SXModel
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ def build_functions(desc: RobotDescription, sx: SXModel) -> tuple[list[ca.Functi
     desc : RobotDescription
         The robot (operating point and actuated joints).
     sx : SXModel
-        Its equations of motion as SX graphs (:func:`symbolic.sx_dynamics.build_sx_model`).
+        Its equations of motion as SX graphs (:func:`xval.symbolic.sx_dynamics.build_sx_model`).
     """
     n = desc.n
     nb = sx.a.numel()
@@ -126,7 +126,7 @@ LABELS = {
 }
 #: Functions evaluated per state in loops (simulation, identification, checks): compiled
 #: with optimization.  The rest (the Coriolis matrix, A and B of eq. 6) are called once
-#: or rarely and compiled without it (see :mod:`symbolic.compiler` for the figures).
+#: or rarely and compiled without it (see :mod:`xval.symbolic.compiler` for the figures).
 HOT = ("fd", "id", "M", "F", "G", "energy", "phi_d", "phi_e")
 COLD = ("C", "A", "B")
 #: ``xdot = [qd; fd(q, qd, tau)]`` is evaluated by calling the compiled ``fd`` (the
@@ -182,7 +182,7 @@ def _bins(functions: list[ca.Function], k: int) -> list[list[ca.Function]]:
 _KERNEL = "int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);"
 
 
-def _wrapper_source(functions: list[ca.Function], specs: list[FunctionSpec]) -> str:
+def _wrapper_source(functions: list[ca.Function], specs: list[FunctionSpec], identity: str = "") -> str:
     """Kernel table and flat batch entry points ``xval_<name>(count, in..., out)`` (for ctypes).
 
     Every kernel has CasADi's signature and writes its output column-major;
@@ -197,6 +197,8 @@ def _wrapper_source(functions: list[ca.Function], specs: list[FunctionSpec]) -> 
         "typedef long long int casadi_int;",
         "typedef int (*xval_kernel)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);",
         '#define XVAL_EXPORT __attribute__((visibility("default")))',
+        # the description's digest: the ctypes loader checks the library is this model's
+        'XVAL_EXPORT const char* xval_identity(void) { return "' + "".join(ch for ch in identity if ch.isalnum()) + '"; }',
     ]
     for name in sorted(n for n in by_name if n not in DERIVED):
         lines.append(_KERNEL.format(name=name))
@@ -258,7 +260,7 @@ def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: 
     a string Python writes: the working directory is never changed and a full
     disk raises ``OSError``), ``model.c`` the kernel table and the flat batch
     entry points, ``entry.c`` the CPython entry points
-    (:mod:`symbolic.extension`), which carry ``identity`` (the description's
+    (:mod:`xval.symbolic.extension`), which carry ``identity`` (the description's
     digest) as the module's ``IDENTITY``, checked when the module is loaded.
 
     Raises
@@ -266,7 +268,7 @@ def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: 
     OSError
         If ``folder`` cannot be written.
     """
-    from symbolic.extension import extension_source
+    from xval.symbolic.extension import extension_source
 
     folder = Path(folder)
     by_name = {f.name(): f for f in functions}
@@ -277,7 +279,7 @@ def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: 
         units.append((f"hot_{k}.c", _casadi_unit(group, f"xvh{k}"), "-O1", False))
     if cold:
         units.append(("cold.c", _casadi_unit(cold, "xvc"), "-O0", False))
-    units.append(("model.c", _wrapper_source(functions, specs), "-O1", False))
+    units.append(("model.c", _wrapper_source(functions, specs, identity), "-O1", False))
     units.append(("entry.c", extension_source(specs, work_sizes(functions), identity), "-O1", True))
     out = []
     for name, text, level, python in units:

@@ -1,6 +1,6 @@
 """Compilation of a cache entry's C sources into ``model-<hash>.so``.
 
-Every translation unit (:class:`symbolic.codegen.Unit`) is compiled to an
+Every translation unit (:class:`xval.symbolic.codegen.Unit`) is compiled to an
 object file in parallel (at most one compiler per core), then all are linked
 into one shared library.  If the CPython entry points cannot be compiled (no
 ``Python.h`` or numpy headers), the library is linked without them and is
@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # not at run time: symbolic.codegen imports casadi, and find_compiler runs on warm loads
-    from symbolic.codegen import Unit
+    from xval.symbolic.codegen import Unit
 
 COMMON_FLAGS = ("-fPIC", "-fvisibility=hidden", "-ffp-contract=off")
 

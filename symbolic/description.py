@@ -1,7 +1,7 @@
 """Robot descriptions: a modified Denavit–Hartenberg table plus inertial data.
 
 One TOML file describes one serial robot.  Loading checks everything and
-stops with a :class:`~symbolic.errors.DescriptionError` that names the file,
+stops with a :class:`xval.symbolic.errors.DescriptionError` that names the file,
 the field and the fix.
 
 Conventions
@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from symbolic.errors import DescriptionError
-from symbolic.expressions import ExpressionProblem, double_value, identifier_problem, parse_formula
+from xval.symbolic.errors import DescriptionError
+from xval.symbolic.expressions import ExpressionProblem, double_value, identifier_problem, parse_formula
 
 SCHEMA = "xval.robot/1"
 MAX_JOINTS = 12

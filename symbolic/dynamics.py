@@ -2,7 +2,7 @@
 
 These are the formulas to read and to check against (the tests compare the
 compiled model with them); the compiled model itself is built by the same
-Newton–Euler pass run directly on CasADi graphs (:mod:`symbolic.sx_dynamics`),
+Newton–Euler pass run directly on CasADi graphs (:mod:`xval.symbolic.sx_dynamics`),
 which does not swell with the number of joints.
 
 The dynamic regressor comes from a symbolic recursive Newton–Euler pass
@@ -33,10 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from symbolic.base_parameters import BaseParameterSet
-from symbolic.description import RobotDescription
-from symbolic.kinematics import JointVariables, link_motions, local_transform
-from symbolic.standard_parameters import KINDS
+from xval.symbolic.base_parameters import BaseParameterSet
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.kinematics import JointVariables, link_motions, local_transform
+from xval.symbolic.standard_parameters import KINDS
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,7 @@ def newton_euler_columns(
     gravity : sympy.Matrix (3, 1)
         Gravity in the base frame (zero for the mass matrix).
     columns : list of (link, kind)
-        0-based link and index into :data:`~symbolic.standard_parameters.KINDS`.
+        0-based link and index into :data:`xval.symbolic.standard_parameters.KINDS`.
 
     Returns
     -------
@@ -168,7 +168,7 @@ def derive_model(desc: RobotDescription, base: BaseParameterSet, *, linearize: b
     desc : RobotDescription
         The robot.
     base : BaseParameterSet
-        Its base parameters (:func:`symbolic.base_parameters.derive_base_parameters`).
+        Its base parameters (:func:`xval.symbolic.base_parameters.derive_base_parameters`).
     linearize : bool
         Also derive the coefficients of eq. (6) in sympy (:func:`linearize_at`).
         The compiled model always has A and B: the generated code

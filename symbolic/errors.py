@@ -1,6 +1,7 @@
 """The one exception hierarchy of xval.
 
-Every error a user can cause derives from :class:`XvalError`.  The command
+Every error a user can cause derives from :class:`XvalError`; the harness's
+own (usage, unavailable or diverged engines) are in :mod:`xval.harness.errors`.  The command
 line catches ``XvalError`` and prints its message without a traceback; the
 ``exit_code`` attribute says which exit status the CLI uses (2 for bad input
 or usage, 1 for a discrepancy).
@@ -35,28 +36,6 @@ class DescriptionError(XvalError):
         super().__init__(f"{self.file}: field '{field}': {expected}")
 
 
-class EngineUnavailable(XvalError):
-    """A physics engine is not installed or failed to import."""
-
-    def __init__(self, engine: str, reason: str, install: str) -> None:
-        self.engine = engine
-        self.reason = reason
-        self.install = install
-        super().__init__(f"engine '{engine}' is unavailable ({reason}); install it with: {install}")
-
-
-class EngineDiverged(XvalError):
-    """A simulation produced NaN or left its state bounds."""
-
-    exit_code = 1
-
-    def __init__(self, engine: str, t: float, reason: str) -> None:
-        self.engine = engine
-        self.t = float(t)
-        self.reason = reason
-        super().__init__(f"engine '{engine}' diverged at t = {t:.6g} s: {reason}")
-
-
 class CacheError(XvalError):
     """A cache entry is corrupt; callers rebuild it."""
 
@@ -76,7 +55,3 @@ class CacheUnwritable(XvalError):
         self.folder = str(folder)
         self.reason = exc.strerror or str(exc)
         super().__init__(f"cache folder {self.folder} cannot be written ({self.reason}); set XVAL_CACHE_DIR to a writable folder")
-
-
-class UsageError(XvalError):
-    """A command-line argument is invalid."""

@@ -2,7 +2,7 @@
 
 An *evaluator* has one callable per function of the model (``fd``, ``M``,
 ``F``, ``id`` ...), each taking the function's inputs and an optional ``out``
-and following the contract of :mod:`symbolic.extension`: one state (every
+and following the contract of :mod:`xval.symbolic.extension`: one state (every
 state input 1-D) or ``K`` states (every state input ``(K, size)``), a
 row-major result of shape ``(rows,)``, ``(rows, cols)``, ``(K, rows)`` or
 ``(K, rows, cols)``, written into ``out`` if given, ``ValueError`` naming the
@@ -32,7 +32,7 @@ import numpy as np
 MODULE = "xval_model"  # symbolic.extension.MODULE (not imported: it would import casadi via codegen)
 
 
-def load_extension(path: Path) -> ModuleType:
+def load_extension(path: Path, name: str = MODULE) -> ModuleType:
     """Import the extension module ``xval_model`` from ``path`` (without entering it in ``sys.modules``).
 
     Raises
@@ -40,8 +40,8 @@ def load_extension(path: Path) -> ModuleType:
     ImportError
         If it cannot be loaded (for instance, built against another numpy).
     """
-    loader = importlib.machinery.ExtensionFileLoader(MODULE, str(path))
-    spec = importlib.util.spec_from_file_location(MODULE, str(path), loader=loader)
+    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+    spec = importlib.util.spec_from_file_location(name, str(path), loader=loader)
     if spec is None:
         raise ImportError(f"cannot load {path}")
     module = importlib.util.module_from_spec(spec)
@@ -120,6 +120,16 @@ def _caller(spec: dict[str, Any], kernel: Callable[[int, list[np.ndarray]], np.n
 
     call.__name__ = spec["name"]
     return call
+
+
+def library_identity(library: Path) -> str | None:
+    """The description digest a compiled library was built for (``xval_identity()``), or None if it has none."""
+    try:
+        fn = ctypes.CDLL(str(library)).xval_identity
+    except (OSError, AttributeError):
+        return None
+    fn.restype = ctypes.c_char_p
+    return fn().decode("ascii")
 
 
 def ctypes_evaluator(library: Path, specs: dict[str, dict[str, Any]]) -> SimpleNamespace:

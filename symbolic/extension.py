@@ -23,7 +23,7 @@ and reading numpy's array struct directly takes tens of nanoseconds, where
 
 from __future__ import annotations
 
-from symbolic.codegen import FunctionSpec
+from xval.symbolic.codegen import FunctionSpec
 
 #: Batches larger than this release the GIL while they are evaluated.
 GIL_FREE_ABOVE = 64
@@ -194,10 +194,10 @@ fail:
 """
 
 _TAIL = r"""
-static struct PyModuleDef xval_module = {PyModuleDef_HEAD_INIT, "xval_model",
+static struct PyModuleDef xval_module = {PyModuleDef_HEAD_INIT, XVAL_MODULE_NAME,
   "Entry points of one compiled xval model (generated).", -1, xval_methods};
 
-PyMODINIT_FUNC PyInit_xval_model(void) {
+PyMODINIT_FUNC XVAL_INIT(void) {
   PyObject* m;
   import_array();
   m = PyModule_Create(&xval_module);
@@ -208,6 +208,12 @@ PyMODINIT_FUNC PyInit_xval_model(void) {
   return m;
 }
 """
+
+
+def module_name(identity: str) -> str:
+    """The extension module's name for a model: ``xval_model_`` and the first 16 hex digits of its digest."""
+    tag = "".join(ch for ch in identity if ch.isalnum())[:16] or "anonymous"
+    return f"{MODULE}_{tag}"
 
 
 def _c_string(s: str) -> str:
@@ -222,7 +228,7 @@ def extension_source(specs: list[FunctionSpec], work: dict[str, tuple[int, int, 
     specs : list of FunctionSpec
         The compiled functions (at most four inputs each).
     work : dict
-        Work sizes ``(arg, res, iw, w)`` of each kernel (:func:`symbolic.codegen.work_sizes`).
+        Work sizes ``(arg, res, iw, w)`` of each kernel (:func:`xval.symbolic.codegen.work_sizes`).
     identity : str
         What the loader checks the module against (the description's digest):
         a library loaded in place of another is refused, never used.
@@ -236,6 +242,10 @@ def extension_source(specs: list[FunctionSpec], work: dict[str, tuple[int, int, 
         f"#define XVAL_MAX_OUT {max(1, *(s.output[0] * s.output[1] for s in specs))}",
         f"#define XVAL_GIL_FREE_ABOVE {GIL_FREE_ABOVE}",
         f"#define XVAL_IDENTITY {_c_string(identity)}",
+        # one module name per model: CPython keys loaded single-phase extension
+        # modules by name (and path); two models must never share one
+        f"#define XVAL_MODULE_NAME {_c_string(module_name(identity))}",
+        f"#define XVAL_INIT PyInit_{module_name(identity)}",
     ]
     body = []
     methods = []

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from symbolic.description import RobotDescription
+from xval.symbolic.description import RobotDescription
 
 
 @dataclass(frozen=True)

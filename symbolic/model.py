@@ -4,7 +4,7 @@
 It looks the description up in the cache by content hash first; on a hit it
 loads the compiled library and its metadata without importing sympy or
 CasADi (a warm load takes milliseconds).  On a miss it derives the model,
-generates and compiles C, and stores the result (see :mod:`symbolic.cache`).
+generates and compiles C, and stores the result (see :mod:`xval.symbolic.cache`).
 
 All functions take and return float64 numpy arrays.  ``q`` in rad (m),
 ``qd`` in rad/s, torques in N m; energies in J; base parameters ``a`` in SI.
@@ -12,6 +12,7 @@ All functions take and return float64 numpy arrays.  ``q`` in rad (m),
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import threading
@@ -22,12 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from symbolic import __version__
-from symbolic.cache import CacheEntry, cache_root, key_material, key_of, lookup, store
+from xval.symbolic import __version__
+from xval.symbolic.cache import CacheEntry, cache_root, key_material, key_of, lookup, store
 
 ROBOTS = Path(__file__).resolve().parent / "robots"
 DEFAULT_ROBOT = ROBOTS / "scara_pendulum.toml"
-CODEGEN_VERSION = "3"  # 2: SX-native derivation, CPython entry points, inverse dynamics; 3: content-named library
+CODEGEN_VERSION = "6"  # 2: SX-native derivation, CPython entry points, inverse dynamics; 3: content-named library; 4: load-time fingerprint; 5: one module name per model; 6: library identity for ctypes
 
 
 @dataclass
@@ -55,7 +56,7 @@ class CompiledModel:
         Operating point ``[q, qd]``, shape (2n,).
     key : str
         Cache key: content hash of the description, the xval version, the
-        derivation's source digest and the backend (see :mod:`symbolic.cache`).
+        derivation's source digest and the backend (see :mod:`xval.symbolic.cache`).
     backend : str
         ``"c"`` (compiled) or ``"casadi"`` (CasADi's evaluator, no C compiler).
     meta : dict
@@ -202,27 +203,47 @@ def _rows(X: Any) -> Any:
 
 
 def _evaluator(meta: dict[str, Any], folder: Path, specs: dict[str, dict[str, Any]], casadi_fn: Any) -> tuple[Any, float]:
-    """The evaluator of an entry (see :mod:`symbolic.evaluators`) and the time to load it, s."""
-    from symbolic import evaluators
+    """The evaluator of an entry (see :mod:`xval.symbolic.evaluators`) and the time to load it, s."""
+    from xval.symbolic import evaluators
 
     t0 = time.perf_counter()
     if meta["backend"] != "c":
         return evaluators.casadi_evaluator(casadi_fn, specs), 0.0
     if meta.get("entry_points") == "cpython":
         try:
-            ev = evaluators.load_extension(folder / meta["library"])
+            ev = evaluators.load_extension(folder / meta["library"], meta.get("module", evaluators.MODULE))
         except ImportError as exc:
             meta["entry_points"] = "ctypes"
             meta["entry_point_problem"] = f"the extension module did not load: {exc}"
         else:
-            if getattr(ev, "IDENTITY", None) == meta["description_digest"]:
+            if getattr(ev, "IDENTITY", None) == meta["description_digest"] and _answers_as_built(ev, meta):
                 return ev, time.perf_counter() - t0
             # the library answers for another description: never call it; CasADi's
             # evaluator of the entry's own serialized functions is slower but right
             meta["backend"], meta["entry_points"] = "casadi", ""
-            meta["fallback_reason"] = f"the compiled library {folder / meta['library']} belongs to another model (IDENTITY {getattr(ev, 'IDENTITY', None)!r})"
+            meta["fallback_reason"] = f"the compiled library {folder / meta['library']} answers for another model (IDENTITY {getattr(ev, 'IDENTITY', None)!r})"
             return evaluators.casadi_evaluator(casadi_fn, specs), time.perf_counter() - t0
-    return evaluators.ctypes_evaluator(folder / meta["library"], specs), time.perf_counter() - t0
+    ev = evaluators.ctypes_evaluator(folder / meta["library"], specs)
+    if evaluators.library_identity(folder / meta["library"]) == meta["description_digest"] and _answers_as_built(ev, meta):
+        return ev, time.perf_counter() - t0
+    meta["backend"], meta["entry_points"] = "casadi", ""
+    meta["fallback_reason"] = f"the compiled library {folder / meta['library']} answers for another model: it does not give the bias forces this entry was built with"
+    return evaluators.casadi_evaluator(casadi_fn, specs), time.perf_counter() - t0
+
+
+def _answers_as_built(ev: Any, meta: dict[str, Any]) -> bool:
+    """Whether a loaded library gives the bias forces CasADi computed for this entry at build time (1e-12 relative)."""
+    fp = meta.get("fingerprint")
+    if not fp:
+        return True  # an entry without one cannot be checked this way
+    q = np.asarray(fp["q"], dtype=float)
+    a = np.array([p["value"] for p in meta["base_parameters"]], dtype=float)
+    try:
+        got = np.asarray(ev.F(q, q[::-1].copy(), a), dtype=float).ravel()
+    except (ValueError, TypeError):
+        return False  # shapes of another model
+    want = np.asarray(fp["F"], dtype=float)
+    return got.shape == want.shape and bool(np.all(np.abs(got - want) <= 1e-12 * max(1.0, float(np.abs(want).max()))))
 
 
 def _open(entry: CacheEntry, cache_hit: bool, timings: dict[str, float]) -> CompiledModel:
@@ -250,19 +271,15 @@ def _open(entry: CacheEntry, cache_hit: bool, timings: dict[str, float]) -> Comp
     return model
 
 
-_SOURCE_DIGEST: list[str] = []
-
-
+@functools.lru_cache(maxsize=1)
 def _source_digest() -> str:
-    """SHA-256 of the symbolic package's own source: a changed derivation never reuses an old entry."""
-    if not _SOURCE_DIGEST:
-        import hashlib
+    """SHA-256 of the symbolic package's own source: a changed derivation never reuses an old entry (read once per process)."""
+    import hashlib
 
-        h = hashlib.sha256()
-        for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
-            h.update(f.name.encode() + b"\0" + f.read_bytes())
-        _SOURCE_DIGEST.append(h.hexdigest()[:16])
-    return _SOURCE_DIGEST[0]
+    h = hashlib.sha256()
+    for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def load_model(path: str | Path = DEFAULT_ROBOT, *, rebuild: bool = False, compiler: str | None | bool = True) -> CompiledModel:
@@ -310,7 +327,7 @@ def load_model(path: str | Path = DEFAULT_ROBOT, *, rebuild: bool = False, compi
                 return model
             # cached on CasADi's evaluator because no compiler was found; there is one now
             why, rebuild = "built without a C compiler, and one is now available", True
-    from symbolic.build import build_entry
+    from xval.symbolic.build import build_entry
 
     with _BUILD_LOCK:  # CasADi's SX graphs are not thread-safe: one derivation at a time per process
         entry = store(key, lambda folder: build_entry(path, folder, compiler=compiler), material=material, replace=rebuild)
@@ -325,7 +342,7 @@ _BUILD_LOCK = threading.Lock()
 
 
 def _compiler_now() -> bool:
-    from symbolic.compiler import find_compiler
+    from xval.symbolic.compiler import find_compiler
 
     return find_compiler() is not None
 

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import sympy as sp
 
-from symbolic.description import RobotDescription, load_description
-from symbolic.errors import DescriptionError
-from symbolic.expressions import ExpressionProblem, parse_formula
+from xval.symbolic.description import RobotDescription, load_description
+from xval.symbolic.errors import DescriptionError
+from xval.symbolic.expressions import ExpressionProblem, parse_formula
 
 _TOP_KEYS = ("source", "relations")
 _RELATION_KEYS = ("name", "base", "printed")
@@ -119,7 +119,7 @@ def _derived_expressions(meta: dict, desc: RobotDescription) -> dict[str, sp.Exp
     try:
         return {p["name"]: parse_formula(p["expression"], desc.symbols) for p in meta["base_parameters"]}
     except ExpressionProblem:
-        from symbolic.base_parameters import derive_base_parameters
+        from xval.symbolic.base_parameters import derive_base_parameters
 
         return {p.name: p.expression for p in derive_base_parameters(desc).parameters}
 
@@ -136,7 +136,7 @@ def paper_check(desc_path: str | Path) -> list[dict]:
         description the relations were checked on); empty if the
         description declares no paper relations.
     """
-    from symbolic.model import load_model
+    from xval.symbolic.model import load_model
 
     desc_path = Path(desc_path)
     desc = load_description(desc_path)

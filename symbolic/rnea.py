@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from symbolic.description import RobotDescription
-from symbolic.kinematics import numeric_chain
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.kinematics import numeric_chain
 
 
 class NumericChain:

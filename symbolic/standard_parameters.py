@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from symbolic.description import RobotDescription
+from xval.symbolic.description import RobotDescription
 
 KINDS: tuple[str, ...] = ("XX", "XY", "XZ", "YY", "YZ", "ZZ", "MX", "MY", "MZ", "M")
 INERTIA_KINDS: tuple[str, ...] = KINDS[:6]

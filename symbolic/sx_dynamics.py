@@ -1,6 +1,6 @@
 """The numeric model's equations of motion as CasADi ``SX`` graphs.
 
-The recursive Newton–Euler pass of :func:`symbolic.dynamics.newton_euler_columns`
+The recursive Newton–Euler pass of :func:`xval.symbolic.dynamics.newton_euler_columns`
 runs here directly on ``casadi.SX`` symbols, with the D-H constants and gravity
 fixed at their numeric values: every intermediate quantity (rotations, link
 velocities and accelerations, wrenches) is one graph node shared by everything
@@ -8,11 +8,11 @@ that uses it, so the graph grows like the recursion (``O(n)`` per pass) instead
 of like expanded formulas.  sympy is not involved; it keeps only the formulas
 that are shown (base-parameter expressions, the paper check).
 
-Frames and conventions are those of :mod:`symbolic.kinematics`: modified D-H,
+Frames and conventions are those of :mod:`xval.symbolic.kinematics`: modified D-H,
 ``w_i`` and ``v_i`` (angular velocity, velocity of the frame origin) in frame
 ``i`` axes, gravity as a base acceleration.  A base parameter takes the
 regressor column of the standard parameter it keeps
-(:mod:`symbolic.base_parameters`), so a link's wrench is the sum of its kept
+(:mod:`xval.symbolic.base_parameters`), so a link's wrench is the sum of its kept
 columns weighted by their base parameters.
 """
 
@@ -23,9 +23,9 @@ from dataclasses import dataclass
 import casadi as ca
 import sympy as sp
 
-from symbolic.base_parameters import BaseParameterSet
-from symbolic.description import RobotDescription
-from symbolic.standard_parameters import KINDS
+from xval.symbolic.base_parameters import BaseParameterSet
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.standard_parameters import KINDS
 
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 
@@ -41,7 +41,7 @@ class Column:
     link : int
         0-based link whose standard parameter it keeps.
     kind : int
-        Index into :data:`~symbolic.standard_parameters.KINDS`.
+        Index into :data:`xval.symbolic.standard_parameters.KINDS`.
     """
 
     base: int

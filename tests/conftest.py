@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from symbolic.model import ROBOTS
+from xval.symbolic.model import ROBOTS
 
 PENDULUM = ROBOTS / "scara_pendulum.toml"
 PENDULUM_PAPER = ROBOTS / "scara_pendulum_paper.toml"
@@ -23,7 +23,7 @@ def xval_cache_dir(tmp_path_factory):
 @pytest.fixture(scope="session")
 def pendulum_desc():
     """The checked description of the SCARA arm with the spherical pendulum."""
-    from symbolic.description import load_description
+    from xval.symbolic.description import load_description
 
     return load_description(PENDULUM)
 
@@ -31,7 +31,7 @@ def pendulum_desc():
 @pytest.fixture(scope="session")
 def pendulum_model(xval_cache_dir):
     """The compiled model of scara_pendulum.toml (derived once per session)."""
-    from symbolic.model import load_model
+    from xval.symbolic.model import load_model
 
     return load_model(PENDULUM)
 
@@ -39,6 +39,6 @@ def pendulum_model(xval_cache_dir):
 @pytest.fixture(scope="session")
 def pendulum_bundle():
     """The pendulum's bundle: description, scenarios and controller weights."""
-    from harness.bundle import load_bundle
+    from xval.harness.bundle import load_bundle
 
     return load_bundle(PENDULUM)

@@ -7,10 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from harness.engines import _adapter_class
-from symbolic.description import RobotDescription, load_description
-from symbolic.errors import EngineUnavailable
-
+from xval.harness.engines import _adapter_class
+from xval.symbolic.description import RobotDescription, load_description
+from xval.harness.errors import EngineUnavailable
 REPO = Path(__file__).resolve().parents[1]
 DESCRIPTION = REPO / "symbolic" / "robots" / "scara_pendulum.toml"
 
@@ -30,4 +29,4 @@ def pendulum() -> RobotDescription:
     return load_description(DESCRIPTION)
 
 
-from harness.engines.output_capture import Captured, capture_fds  # noqa: E402,F401  (re-exported for the tests)
+from xval.harness.engines.output_capture import Captured, capture_fds  # noqa: E402,F401  (re-exported for the tests)

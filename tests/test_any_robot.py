@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from harness.cli import main
-from harness.engines.registry import ENGINE_NAMES
-from symbolic.model import ROBOTS
+from xval.harness.cli import main
+from xval.harness.engines.registry import ENGINE_NAMES
+from xval.symbolic.model import ROBOTS
 
 NAMES = ("planar_2r", "industrial_6r", "rpr_tilted")
 LOCKSTEP_GAP_RAD = 1e-8
@@ -76,7 +76,7 @@ def test_check_every_engine_with_its_generated_models(capsys, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_compare_every_engine_on_the_default_scenarios(capsys, compared, name):
-    from harness.report_schema import Report
+    from xval.harness.report_schema import Report
 
     code, out, stdout = compared(name, capsys)
     assert code == 0, stdout
@@ -118,7 +118,7 @@ def test_sweep_on_the_puma(capsys, tmp_path):
 
 def test_underactuated_pendulum_with_the_default_bundle(capsys, tmp_path):
     """The SCARA pendulum's description without its [controller] and [scenarios]: Bryson's LQ still balances it."""
-    from harness.report_schema import Report
+    from xval.harness.report_schema import Report
 
     text = (ROBOTS / "scara_pendulum.toml").read_text()
     text = text[: text.index("[paper]")]  # the model only: no paper relations, controller or scenarios

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from harness import compare as compare_mod
-from harness.baseline import figure_changes, format_changes
-from harness.cli import main
-from harness.report_schema import Report, Tolerances
+from xval.harness import compare as compare_mod
+from xval.harness.baseline import figure_changes, format_changes
+from xval.harness.cli import main
+from xval.harness.report_schema import Report, Tolerances
 
 SHORT = ["--duration", "0.2", "--no-mcap", "--engines", "reference,mujoco", "--scenario", "passive", "--static-states", "0"]
 FIGURE = "engines.mujoco.scenarios.passive.trajectory.max_abs_error_rad"

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from symbolic.cache import MANIFEST, cache_root, verify
-from symbolic.model import load_model
+from xval.symbolic.cache import MANIFEST, cache_root, verify
+from xval.symbolic.model import load_model
 
 ROBOT = """\
 schema = "xval.robot/1"
@@ -164,7 +164,7 @@ _CHILD = textwrap.dedent(
     import json, sys, time
     import numpy as np
     sys.path.insert(0, {tests!r})
-    from symbolic.model import load_model
+    from xval.symbolic.model import load_model
     from test_cache import fingerprint
     start = float(sys.argv[2])
     while time.time() < start:

@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli import main
-from symbolic.cache import KEY_FILE, MANIFEST, cache_root
-from symbolic.errors import CacheUnwritable
-from symbolic.model import DEFAULT_ROBOT, load_model
+from xval.harness.cli import main
+from xval.symbolic.cache import KEY_FILE, MANIFEST, cache_root
+from xval.symbolic.errors import CacheUnwritable
+from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
 TWO_R = """\
 schema = "xval.robot/1"
@@ -325,8 +325,8 @@ def test_a_library_of_another_model_is_never_called(tmp_path, monkeypatch):
     file would be).  The module carries its description's digest; the mismatch
     is refused and the entry's own serialized functions give m = 1.3's numbers.
     """
-    from symbolic.cache import CacheEntry
-    from symbolic.model import _open
+    from xval.symbolic.cache import CacheEntry
+    from xval.symbolic.model import _open
 
     monkeypatch.setenv(FIX, str(tmp_path / "cache"))
     light, heavy = _two_r(tmp_path, "1.2"), _two_r(tmp_path, "1.3")

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from engine_helpers import DESCRIPTION, REPO, require_engine
-from harness.check import run_check
-from harness.check_result import CheckResult, format_table
-from harness.engines import ENGINES
-from symbolic.errors import DescriptionError
+from xval.harness.check import run_check
+from xval.harness.check_result import CheckResult, format_table
+from xval.harness.engines import ENGINES
+from xval.symbolic.errors import DescriptionError
 
 URDF = REPO / "urdf" / "scara_pendulum" / "scara_pendulum.urdf"
 MJCF = REPO / "mjcf" / "scara_pendulum" / "scara_pendulum.xml"

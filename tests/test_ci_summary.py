@@ -9,7 +9,7 @@ import click
 import pytest
 import yaml
 
-from harness.cli import cli, main
+from xval.harness.cli import cli, main
 
 ROOT = Path(__file__).resolve().parent.parent
 WORKFLOW = ROOT / "examples" / "github-actions" / "xval.yml"

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from harness import compare as compare_mod
-from harness.baseline import compare_to_baseline, load_baseline
-from harness.cli import main
-from harness.compare import CompareOptions, run_compare
-from harness.report_schema import Report, Tolerances
+from xval.harness import compare as compare_mod
+from xval.harness.baseline import compare_to_baseline, load_baseline
+from xval.harness.cli import main
+from xval.harness.compare import CompareOptions, run_compare
+from xval.harness.report_schema import Report, Tolerances
 
 SHORT = dict(duration=1.0, static_states=20, mcap=False, render=False)
 
@@ -113,9 +113,12 @@ def test_cli_exit_codes(tmp_path, capsys, two_runs):
 def test_committed_baseline_is_a_report():
     path = Path(__file__).resolve().parent.parent / "reports" / "baseline.json"
     data = json.loads(path.read_text())
-    assert data["schema_version"] == 1 and set(data["engines"]) == {"reference", "mujoco", "dart", "bullet"}
-    base = load_baseline(path)  # schema 1 is read as schema 2
+    from xval.harness.engines.registry import ENGINE_NAMES
+
+    assert data["schema_version"] == 2 and set(data["engines"]) == {"reference", *ENGINE_NAMES}  # every engine is guarded
+    base = load_baseline(path)
     assert base.schema_version == 2 and set(base.engines) == set(data["engines"])
+    assert base.agrees and all(e.verdict.agrees for e in base.engines.values())
 
 
 @pytest.fixture(scope="module")

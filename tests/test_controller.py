@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from harness.controller import LQController, design_lq
+from xval.harness.controller import LQController, design_lq
 
 #: The paper's List 5, transcribed: Q = diag(12000, 3000, 5000, 1000, 800, 500, 500, 300), R = diag(1, 1), dt = 0.0084.
 PAPER_DT = 0.0084
@@ -92,8 +92,8 @@ def test_artifact_round_trip(controller, tmp_path):
 
 
 def test_cached_design_equals_a_fresh_one_and_survives_corruption(pendulum_model, controller):
-    from harness.controller import design_lq_cached
-    from symbolic.cache import cache_root
+    from xval.harness.controller import design_lq_cached
+    from xval.symbolic.cache import cache_root
 
     A, B = pendulum_model.linearization()
     args = (A, B, pendulum_model.op, pendulum_model.actuated, pendulum_model.key)

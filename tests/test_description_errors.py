@@ -13,8 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from symbolic.description import load_description, parse_description
-from symbolic.errors import DescriptionError
+from xval.symbolic.description import load_description, parse_description
+from xval.symbolic.errors import DescriptionError
 
 GOOD = """\
 schema = "xval.robot/1"

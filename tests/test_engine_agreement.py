@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from engine_helpers import capture_fds, pendulum, require_engine
-from harness.engines import ENGINES, Engine, open_engine
+from xval.harness.engines import ENGINES, Engine, open_engine
 
 pytestmark = [pytest.mark.mujoco, pytest.mark.dart, pytest.mark.bullet]
 RTOL = 1e-10
@@ -88,7 +88,7 @@ def test_potential_energy_is_m_g_z(engines: dict[str, Engine]) -> None:
 def test_forward_acceleration_matches_the_symbolic_model(engine, pendulum_model):
     """The engine's own forward dynamics equals M^-1 (tau - F) of the compiled model."""
     require_engine(engine)
-    from harness.engines import open_engine
+    from xval.harness.engines import open_engine
 
     eng = open_engine(engine, pendulum(), timestep=0.001)
     rng = np.random.default_rng(5)

@@ -27,17 +27,18 @@ except ImportError as exc:  # pragma: no cover - depends on the machine
         raise
     pytest.skip(f"drake is not installed ({exc}); pip install drake", allow_module_level=True)
 
-from harness.check import states
-from harness.engines.base import Engine
-from harness.engines.drake import FIXED_STEP, INTEGRATORS, RK3_ACCURACY, DrakeEngine
-from harness.export import write_urdf
-from harness.bundle import load_bundle
-from harness.scenarios import Scenario
-from harness.simulate import RunConfig, run_lockstep, run_reference
-from harness.convergence import ENERGY_ROUNDOFF_REL, fit_order
-from symbolic.description import RobotDescription, load_description
-from symbolic.errors import DescriptionError, UsageError
-from symbolic.model import ROBOTS, CompiledModel, load_model
+from xval.harness.check import states
+from xval.harness.engines.base import Engine
+from xval.harness.engines.drake import FIXED_STEP, INTEGRATORS, RK3_ACCURACY, DrakeEngine
+from xval.harness.export import write_urdf
+from xval.harness.bundle import load_bundle
+from xval.harness.scenarios import Scenario
+from xval.harness.simulate import RunConfig, run_lockstep, run_reference
+from xval.harness.convergence import ENERGY_ROUNDOFF_REL, fit_order
+from xval.symbolic.description import RobotDescription, load_description
+from xval.symbolic.errors import DescriptionError
+from xval.harness.errors import UsageError
+from xval.symbolic.model import ROBOTS, CompiledModel, load_model
 
 pytestmark = pytest.mark.drake
 

@@ -24,15 +24,16 @@ except ImportError as exc:  # pragma: no cover - depends on the machine
         raise
     pytest.skip(f"pinocchio is not installed ({exc}); pip install pin", allow_module_level=True)
 
-from harness.engines.base import Engine
-from harness.engines.registry import twin_scheme
-from harness.engines.pinocchio import PinocchioEngine
-from harness.export import write_urdf
-from harness.scenarios import Scenario
-from harness.simulate import RunConfig, run_lockstep
-from symbolic.description import RobotDescription, load_description
-from symbolic.errors import DescriptionError, UsageError
-from symbolic.model import ROBOTS, CompiledModel, load_model
+from xval.harness.engines.base import Engine
+from xval.harness.engines.registry import twin_scheme
+from xval.harness.engines.pinocchio import PinocchioEngine
+from xval.harness.export import write_urdf
+from xval.harness.scenarios import Scenario
+from xval.harness.simulate import RunConfig, run_lockstep
+from xval.symbolic.description import RobotDescription, load_description
+from xval.symbolic.errors import DescriptionError
+from xval.harness.errors import UsageError
+from xval.symbolic.model import ROBOTS, CompiledModel, load_model
 
 REPO = Path(__file__).resolve().parents[1]
 PENDULUM_URDF = REPO / "urdf" / "scara_pendulum" / "scara_pendulum.urdf"

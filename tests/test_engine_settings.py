@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from engine_helpers import REPO, capture_fds, pendulum, require_engine
-from harness.engines import ENGINES, Engine, open_engine
+from xval.harness.engines import ENGINES, Engine, open_engine
 
 Q = np.array([0.1, 0.2, 0.3, 0.4])
 #: A state that stays away from the q4 = +-pi/2 gimbal singularity for 2 s.
@@ -27,7 +27,7 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 @pytest.fixture
 def bullet() -> Iterator[Callable[..., Any]]:
     require_engine("bullet")
-    from harness.engines.bullet import BulletEngine
+    from xval.harness.engines.bullet import BulletEngine
 
     made = []
 
@@ -140,7 +140,7 @@ def test_bullet_gravity_timestep_and_private_client(bullet: Callable[..., Any]) 
 @pytest.mark.dart
 def test_dart_default_root_joint_is_free() -> None:
     require_engine("dart")
-    from harness.engines.dart import load_skeleton
+    from xval.harness.engines.dart import load_skeleton
 
     path = str(REPO / "urdf/scara_pendulum/scara_pendulum.urdf")
     with capture_fds():

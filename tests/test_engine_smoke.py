@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from engine_helpers import REPO, capture_fds, pendulum, require_engine
-from harness.engines import ENGINES, open_engine
-from harness.export.dh import is_massless
-from symbolic.errors import DescriptionError
+from xval.harness.engines import ENGINES, open_engine
+from xval.harness.export.dh import is_massless
+from xval.symbolic.errors import DescriptionError
 
 #: DART's notice for a zero-mass body node; harmless for the virtual link and the base.
 _DART_ZERO_MASS = re.compile(
@@ -92,11 +92,11 @@ def test_missing_engine_is_unavailable_not_import_error() -> None:
     """With the engine modules blocked, harness.engines imports and open_engine names the pip command."""
     code = (
         "import sys\n"
-        "from harness.engines.registry import ENGINES\n"
+        "from xval.harness.engines.registry import ENGINES\n"
         "for e in ENGINES: sys.modules[e.module] = None\n"
-        "import harness.engines as he\n"
-        "from symbolic.description import load_description\n"
-        "from symbolic.errors import EngineUnavailable\n"
+        "import xval.harness.engines as he\n"
+        "from xval.symbolic.description import load_description\n"
+        "from xval.harness.errors import EngineUnavailable\n"
         "assert he.available_engines() == ()\n"
         "d = load_description('symbolic/robots/scara_pendulum.toml')\n"
         "expected = {'mujoco': 'pip install mujoco', 'dart': 'pip install dartpy', 'bullet': 'pip install pybullet', 'pinocchio': 'pip install pin', 'drake': 'pip install drake'}\n"

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from symbolic.evaluators import casadi_evaluator, ctypes_evaluator
-from symbolic.model import ROBOTS, load_model
+from xval.symbolic.evaluators import casadi_evaluator, ctypes_evaluator
+from xval.symbolic.model import ROBOTS, load_model
 
 SETTINGS = settings(max_examples=25, derandomize=True, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -209,11 +209,11 @@ def test_an_explicit_casadi_request_is_not_rebuilt(tmp_path, monkeypatch):
 
 
 def test_without_python_headers_the_library_is_called_through_ctypes(tmp_path, monkeypatch):
-    import symbolic.compiler
+    import xval.symbolic.compiler
 
     ref = model("pendulum")  # before the patches: the shared model must not be built without headers
     monkeypatch.setenv("XVAL_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(symbolic.compiler, "python_includes", lambda: ["-I" + os.fspath(tmp_path / "none")])
+    monkeypatch.setattr(xval.symbolic.compiler, "python_includes", lambda: ["-I" + os.fspath(tmp_path / "none")])
     m = load_model(_robot(tmp_path))
     assert m.backend == "c" and m.meta["entry_points"] == "ctypes"
     assert "Python.h" in m.meta["entry_point_problem"]

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from engine_helpers import REPO, pendulum, require_engine
-from harness.export import model_paths, write_mjcf, write_urdf
-from harness.export.__main__ import main as export_main
-from harness.export.dh import joint_constant
-from harness.export.mjcf import body_groups
-from symbolic.description import RobotDescription, parse_description
-from symbolic.errors import DescriptionError
+from xval.harness.export import model_paths, write_mjcf, write_urdf
+from xval.harness.export.__main__ import main as export_main
+from xval.harness.export.dh import joint_constant
+from xval.harness.export.mjcf import body_groups
+from xval.symbolic.description import RobotDescription, parse_description
+from xval.symbolic.errors import DescriptionError
 
 PLANAR_2R = """
 schema = "xval.robot/1"
@@ -149,8 +149,8 @@ def _dh_frames(desc: RobotDescription, q: np.ndarray) -> list[np.ndarray]:
 def test_committed_files_are_fresh() -> None:
     desc = pendulum()
     mjcf, urdf = model_paths(desc.name)
-    assert mjcf.read_text(encoding="utf-8") == write_mjcf(desc), f"regenerate: python -m harness.export {desc.path}"
-    assert urdf.read_text(encoding="utf-8") == write_urdf(desc), f"regenerate: python -m harness.export {desc.path}"
+    assert mjcf.read_text(encoding="utf-8") == write_mjcf(desc), f"regenerate: python -m xval.harness.export {desc.path}"
+    assert urdf.read_text(encoding="utf-8") == write_urdf(desc), f"regenerate: python -m xval.harness.export {desc.path}"
 
 
 def test_cli_writes_byte_identical_files(tmp_path: Path) -> None:
@@ -215,7 +215,7 @@ def test_mjcf_bodies_are_dh_frames(text: str | None) -> None:
 @pytest.mark.parametrize("text", [PLANAR_2R, SIX_JOINT], ids=["2R", "6-joint"])
 def test_exported_arms_agree_across_engines(tmp_path: Path, text: str) -> None:
     """MJCF (MuJoCo) and URDF (DART, Bullet) of another arm give the same M and bias."""
-    from harness.engines import open_engine
+    from xval.harness.engines import open_engine
 
     desc = parse_description(text, str(tmp_path / "arm.toml"))
     mjcf, urdf = tmp_path / "arm.xml", tmp_path / "arm.urdf"

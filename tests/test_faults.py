@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli import main
+from xval.harness.cli import main
 
 pytest.importorskip("mujoco")
 pytest.importorskip("pybullet")
@@ -55,13 +55,13 @@ def _assert_clean(folder: Path) -> None:
 @pytest.fixture(scope="module")
 def warm(tmp_path_factory):
     """Derive the model once so every run below spends its time simulating."""
-    from symbolic.model import DEFAULT_ROBOT, load_model
+    from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
     load_model(DEFAULT_ROBOT)
 
 
 def test_engine_raising_partway(warm, tmp_path, capsys, monkeypatch):
-    from harness.engines.bullet import BulletEngine
+    from xval.harness.engines.bullet import BulletEngine
 
     real = BulletEngine.step
     calls = [0]
@@ -86,7 +86,7 @@ def test_engine_raising_partway(warm, tmp_path, capsys, monkeypatch):
 
 
 def test_engine_returning_nan(warm, tmp_path, capsys, monkeypatch):
-    from harness.engines.mujoco import MujocoEngine
+    from xval.harness.engines.mujoco import MujocoEngine
 
     real = MujocoEngine.state
     calls = [0]
@@ -160,7 +160,7 @@ def test_disk_full(previous_run, tmp_path, capsys, monkeypatch, which):
     shutil.copytree(previous_run, out)
     before = _snapshot(out)
     if which == "publish":  # the swap of the complete run with the previous one (harness/run_folder.py)
-        import harness.run_folder
+        import xval.harness.run_folder
 
         hits = []
 
@@ -168,7 +168,7 @@ def test_disk_full(previous_run, tmp_path, capsys, monkeypatch, which):
             hits.append((str(tmp), str(dst)))
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
 
-        monkeypatch.setattr(harness.run_folder, "_exchange", exchange)
+        monkeypatch.setattr(xval.harness.run_folder, "_exchange", exchange)
     else:
         match = {
             "report.json": lambda s, d: d.name == "report.json",
@@ -215,18 +215,18 @@ def wrap(owner, name):
     setattr(owner, name, wrapper)
 
 if phase == "engine":
-    from harness.engines.mujoco import MujocoEngine
+    from xval.harness.engines.mujoco import MujocoEngine
     wrap(MujocoEngine, "step")
 elif phase == "reference":
-    from symbolic.model import CompiledModel
+    from xval.symbolic.model import CompiledModel
     wrap(CompiledModel, "state_derivative")
 elif phase == "writing":
-    import harness.compare
-    wrap(harness.compare, "write_text")
+    import xval.harness.compare
+    wrap(xval.harness.compare, "write_text")
 elif phase == "mcap":
-    import harness.mcap_log
-    wrap(harness.mcap_log, "write_scenario_mcap")
-from harness.cli import main
+    import xval.harness.mcap_log
+    wrap(xval.harness.mcap_log, "write_scenario_mcap")
+from xval.harness.cli import main
 main(sys.argv[3:])
 """
 
@@ -277,7 +277,7 @@ def test_sigint_from_outside_after_2s(previous_run, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(previous_run, out)
     before = _snapshot(out)
-    cmd = [sys.executable, "-m", "harness.cli", "compare", "--out", str(out), "--engines", "mujoco,bullet", "--duration", "20", "--static-states", "0"]
+    cmd = [sys.executable, "-m", "xval.harness.cli", "compare", "--out", str(out), "--engines", "mujoco,bullet", "--duration", "20", "--static-states", "0"]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(2.0)

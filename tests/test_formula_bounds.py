@@ -23,9 +23,9 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from symbolic.description import load_description, parse_description
-from symbolic.errors import DescriptionError
-from symbolic.expressions import MAX_DEGREE, MAX_TERMS
+from xval.symbolic.description import load_description, parse_description
+from xval.symbolic.errors import DescriptionError
+from xval.symbolic.expressions import MAX_DEGREE, MAX_TERMS
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Generous: a guard against hangs, not a speed test.
@@ -136,7 +136,7 @@ def test_cli_derive_refuses_without_hanging(tmp_path: Path, formula: str):
     path.write_text(with_formula(formula), encoding="utf-8")
     env = dict(os.environ, XVAL_CACHE_DIR=str(tmp_path / "cache"))
     proc = subprocess.run(
-        [sys.executable, "-c", "from harness.cli import main; main()", "derive", str(path)],
+        [sys.executable, "-c", "from xval.harness.cli import main; main()", "derive", str(path)],
         cwd=tmp_path, env=env | {"PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=60,
     )
     assert proc.returncode == 2, proc.stdout + proc.stderr

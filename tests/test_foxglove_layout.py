@@ -22,10 +22,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from harness import mcap_log
-from harness.foxglove_layout import LAYOUT_SUFFIX, layout_for, layout_path
-from harness.results import RunResult, Trajectory
-from symbolic.description import load_description
+from xval.harness import mcap_log
+from xval.harness.foxglove_layout import LAYOUT_SUFFIX, layout_for, layout_path
+from xval.harness.results import RunResult, Trajectory
+from xval.symbolic.description import load_description
 
 REPO = Path(__file__).resolve().parents[1]
 DESCRIPTION = REPO / "symbolic" / "robots" / "scara_pendulum.toml"
@@ -250,7 +250,7 @@ def test_any_log_gets_a_complete_layout_of_its_own_topics(sims, n):
 
 
 def test_compare_writes_a_layout_next_to_every_log(tmp_path):
-    from harness.compare import CompareOptions, run_compare
+    from xval.harness.compare import CompareOptions, run_compare
 
     out = tmp_path / "run"
     run_compare(CompareOptions(out=out, simulators=("reference",), scenarios=("lq", "passive"), duration=0.1,

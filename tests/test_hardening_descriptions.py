@@ -25,8 +25,8 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from symbolic.description import parse_description
-from symbolic.errors import DescriptionError
+from xval.symbolic.description import parse_description
+from xval.symbolic.errors import DescriptionError
 
 N_EXAMPLES = 2000
 TRIED = {"examples": 0, "by_kind": {}}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.cli import main
+from xval.harness.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 URDF = (ROOT / "urdf/scara_pendulum/scara_pendulum.urdf").read_text()

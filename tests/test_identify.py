@@ -21,7 +21,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from engine_helpers import require_engine
-from harness.engines.registry import ENGINE_NAMES, engine_spec
+from xval.harness.engines.registry import ENGINE_NAMES, engine_spec
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_known_answers import IN_PLANE, two_r_text  # noqa: E402
@@ -48,8 +48,8 @@ def cache():
 
 @pytest.fixture(scope="module")
 def ident(pendulum_model, tmp_path_factory, cache):
-    from harness.engines import available_engines
-    from harness.identify import identify
+    from xval.harness.engines import available_engines
+    from xval.harness.identify import identify
 
     engines = available_engines()
     if not engines:
@@ -61,8 +61,8 @@ def ident(pendulum_model, tmp_path_factory, cache):
 @pytest.fixture(scope="module")
 def two_r(tmp_path_factory, cache):
     """The planar 2R known-answer arm (gravity in the plane of motion), without friction."""
-    from harness.engines import available_engines
-    from harness.identify import identify
+    from xval.harness.engines import available_engines
+    from xval.harness.identify import identify
 
     path = tmp_path_factory.mktemp("two_r") / "planar_2r.toml"
     text = two_r_text(IN_PLANE).replace("friction = 0.05", "friction = 0.0").replace("friction = 0.02", "friction = 0.0")
@@ -74,8 +74,8 @@ def two_r(tmp_path_factory, cache):
 @pytest.fixture(scope="module")
 def puma(tmp_path_factory, cache):
     """The PUMA 560 with a control period added to its bundle."""
-    from harness.engines import available_engines
-    from harness.identify import identify
+    from xval.harness.engines import available_engines
+    from xval.harness.identify import identify
 
     path = tmp_path_factory.mktemp("puma") / "industrial_6r.toml"
     path.write_text(PUMA.read_text() + _bundle_tables(6, 6))
@@ -214,7 +214,7 @@ def test_puma_identified_within_tolerance_in_mujoco_and_pinocchio(puma):
 @given(p=st.integers(3, 8), data=st.data())
 def test_fit_reports_exactly_the_dependent_columns(p, data):
     """Columns made linearly dependent are not identifiable; every other parameter is recovered exactly."""
-    from harness.identify_fit import fit
+    from xval.harness.identify_fit import fit
 
     rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
     dep = sorted(data.draw(st.sets(st.integers(0, p - 1), min_size=2, max_size=p)))
@@ -230,7 +230,7 @@ def test_fit_reports_exactly_the_dependent_columns(p, data):
 
 def test_the_excitation_cache_is_explicit(pendulum_model, pendulum_desc):
     """Nothing is memoised between calls unless a cache dict is passed in."""
-    import harness.excitation as exc
+    import xval.harness.excitation as exc
 
     pb = exc.excitation_problem(pendulum_model, pendulum_desc, duration=1.0)
     a = exc.optimize_excitation(pendulum_model, pb, max_iter=1)
@@ -298,9 +298,9 @@ def test_a_free_joint_without_rest_posture_exits_2(tmp_path, capsys):
 def test_acceleration_source_follows_the_registry_capability(pendulum_model, pendulum_desc, monkeypatch):
     """Without its own forward dynamics an engine's accelerations come from its step (or a difference of qd)."""
     require_engine("mujoco")
-    import harness.engines.registry as registry
-    from harness.excitation import excitation_problem, optimize_excitation
-    from harness.excitation_run import SOURCES, run_excitation
+    import xval.harness.engines.registry as registry
+    from xval.harness.excitation import excitation_problem, optimize_excitation
+    from xval.harness.excitation_run import SOURCES, run_excitation
 
     ex = optimize_excitation(pendulum_model, excitation_problem(pendulum_model, pendulum_desc, duration=0.5), max_iter=1)
     own = run_excitation("mujoco", pendulum_desc, pendulum_model, ex, duration=0.5, dt=0.0084, substeps=8, integrator="euler")
@@ -317,7 +317,7 @@ def test_acceleration_source_follows_the_registry_capability(pendulum_model, pen
 
 
 def _exit_code(argv):
-    from harness.cli import main
+    from xval.harness.cli import main
 
     with pytest.raises(SystemExit) as exc:
         main(argv)
@@ -327,7 +327,7 @@ def _exit_code(argv):
 @pytest.mark.mujoco
 def test_cli_exit_codes(tmp_path, monkeypatch, capsys):
     require_engine("mujoco")
-    import harness.engines.registry as registry
+    import xval.harness.engines.registry as registry
 
     out = str(tmp_path / "o")
     argv = ["identify", "--engines", "mujoco", "--model", "dynamic", "--noise", "0", "--duration", "2", "--out", out]

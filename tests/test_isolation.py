@@ -16,6 +16,7 @@ from __future__ import annotations
 import ctypes
 import faulthandler
 import json
+import re
 import os
 import signal
 import subprocess
@@ -28,7 +29,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from harness.cli import main
+from xval.harness.cli import main
 
 pytest.importorskip("mujoco")
 pytest.importorskip("pybullet")
@@ -77,7 +78,7 @@ def inject(monkeypatch, cls: type, method: str, kind: str, after: int = 5) -> No
 @pytest.fixture(scope="module")
 def warm():
     """Derive the model once so every run below spends its time simulating."""
-    from symbolic.model import DEFAULT_ROBOT, load_model
+    from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
     load_model(DEFAULT_ROBOT)
 
@@ -99,7 +100,7 @@ def _assert_others_finished(rep: dict, failed: str) -> None:
 # ---------------------------------------------------------------------- compare
 @pytest.mark.parametrize("kind", ["segv", "abort", "exit"])
 def test_native_fault_in_one_engine_of_compare(warm, tmp_path, capsys, monkeypatch, kind):
-    from harness.engines.bullet import BulletEngine
+    from xval.harness.engines.bullet import BulletEngine
 
     inject(monkeypatch, BulletEngine, "step", kind)
     out = tmp_path / "run"
@@ -115,10 +116,10 @@ def test_native_fault_in_one_engine_of_compare(warm, tmp_path, capsys, monkeypat
 
 
 def test_native_hang_without_timeout_is_reported_hung(warm, tmp_path, capsys, monkeypatch):
-    import harness.isolation as isolation
+    import xval.harness.isolation as isolation
 
     monkeypatch.setattr(isolation, "STALL_S", 1.5)
-    from harness.engines.mujoco import MujocoEngine
+    from xval.harness.engines.mujoco import MujocoEngine
 
     inject(monkeypatch, MujocoEngine, "step", "hang")
     out = tmp_path / "run"
@@ -134,7 +135,7 @@ def test_native_hang_without_timeout_is_reported_hung(warm, tmp_path, capsys, mo
 
 def test_one_long_native_step_is_stopped_at_the_timeout(warm, tmp_path, capsys, monkeypatch):
     """A single engine call that never returns: the parent kills the worker within a second of --timeout."""
-    from harness.engines.bullet import BulletEngine
+    from xval.harness.engines.bullet import BulletEngine
 
     inject(monkeypatch, BulletEngine, "step", "hang")
     out = tmp_path / "run"
@@ -149,7 +150,7 @@ def test_one_long_native_step_is_stopped_at_the_timeout(warm, tmp_path, capsys, 
 
 
 def test_engine_raising_while_loading_is_its_failure(warm, tmp_path, capsys, monkeypatch):
-    from harness.engines.bullet import BulletEngine
+    from xval.harness.engines.bullet import BulletEngine
 
     def broken(self, *a, **k):
         raise RuntimeError("injected: cannot load")
@@ -183,7 +184,7 @@ def test_huge_substeps_return_within_the_timeout(warm, tmp_path, capsys):
 # ---------------------------------------------------------------------- check, linearization, identification
 def test_static_check_survives_a_native_crash(warm, capsys, monkeypatch):
     pytest.importorskip("dartpy")
-    from harness.engines.dart import DartEngine
+    from xval.harness.engines.dart import DartEngine
 
     inject(monkeypatch, DartEngine, "mass_matrix", "segv", after=2)
     with pytest.raises(SystemExit) as exc:
@@ -198,9 +199,9 @@ def test_static_check_survives_a_native_crash(warm, capsys, monkeypatch):
 
 
 def test_static_check_table_names_the_failure(warm, monkeypatch):
-    from harness.check import run_check
-    from harness.check_result import format_table
-    from harness.engines.bullet import BulletEngine
+    from xval.harness.check import run_check
+    from xval.harness.check_result import format_table
+    from xval.harness.engines.bullet import BulletEngine
 
     inject(monkeypatch, BulletEngine, "bias", "abort", after=0)
     res = run_check(DESCRIPTION, engines=("mujoco", "bullet"), n_states=5)
@@ -211,20 +212,20 @@ def test_static_check_table_names_the_failure(warm, monkeypatch):
 
 
 def test_linearization_check_survives_a_native_abort(warm, monkeypatch):
-    from harness.engines.bullet import BulletEngine
-    from harness.linearization_check import format_summary, run_linearization_check
+    from xval.harness.engines.bullet import BulletEngine
+    from xval.harness.linearization_check import format_summary, run_linearization_check
 
     inject(monkeypatch, BulletEngine, "step", "abort", after=1)
     res = run_linearization_check(DESCRIPTION, engines=("mujoco", "bullet"))
     b = res["engines"]["bullet"]
     assert b["failed"] and b["reason"] == REASONS["abort"], b
     assert res["engines"]["mujoco"]["A_max_abs_diff"] < 1e-6
-    assert "bullet    failed: " + REASONS["abort"] in format_summary(res)
+    assert re.search(r"^bullet\s+failed: " + re.escape(REASONS["abort"]) + "$", format_summary(res), re.M), format_summary(res)
 
 
 def test_identification_survives_a_native_crash(warm, monkeypatch):
-    from harness.engines.bullet import BulletEngine
-    from harness.identify import identify
+    from xval.harness.engines.bullet import BulletEngine
+    from xval.harness.identify import identify
 
     inject(monkeypatch, BulletEngine, "step", "segv", after=10)
     res = identify(engines=("mujoco", "bullet"), model="dynamic", noise=(), duration=1.0, max_iter=2)
@@ -254,7 +255,7 @@ def test_dart_segfault_on_10000_fixed_links_is_dart_failing(warm, tmp_path):
     """``xval check --urdf`` with the URDF that made DART kill xval (exit 139, no report)."""
     pytest.importorskip("dartpy")
     urdf = _chained_fixed_links(tmp_path / "chain.urdf", 10_000)
-    cmd = [sys.executable, "-m", "harness.cli", "check", str(DESCRIPTION), "--urdf", str(urdf), "--engines", "dart", "--states", "5", "--json"]
+    cmd = [sys.executable, "-m", "xval.harness.cli", "check", str(DESCRIPTION), "--urdf", str(urdf), "--engines", "dart", "--states", "5", "--json"]
     proc = subprocess.run(cmd, cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1, (proc.returncode, proc.stderr[-2000:])
     d = json.loads(proc.stdout)["engines"]["dart"]
@@ -265,7 +266,7 @@ def test_dart_segfault_on_10000_fixed_links_is_dart_failing(warm, tmp_path):
 DRIVER = r"""
 import ctypes, sys
 from pathlib import Path
-from harness.engines.mujoco import MujocoEngine
+from xval.harness.engines.mujoco import MujocoEngine
 pidfile = Path(sys.argv[1])
 real = MujocoEngine.step
 def hang(self, n=1):
@@ -273,7 +274,7 @@ def hang(self, n=1):
     pidfile.write_text(str(os.getpid()))
     ctypes.CDLL(None).sleep(1000)
 MujocoEngine.step = hang
-from harness.cli import main
+from xval.harness.cli import main
 main(sys.argv[2:])
 """
 
@@ -317,14 +318,14 @@ def test_ctrl_c_while_an_engine_hangs_stops_everything(warm, tmp_path):
 
 # ---------------------------------------------------------------------- the mechanism
 def _raise_description_error() -> None:
-    from symbolic.errors import DescriptionError
+    from xval.symbolic.errors import DescriptionError
 
     raise DescriptionError("robot.urdf", "(file)", "a URDF the engine can load")
 
 
 def test_an_exception_in_the_worker_keeps_its_type_and_fields():
-    from harness.isolation import isolation_enabled, run_isolated
-    from symbolic.errors import DescriptionError
+    from xval.harness.isolation import isolation_enabled, run_isolated
+    from xval.symbolic.errors import DescriptionError
 
     assert isolation_enabled()
     with pytest.raises(DescriptionError) as exc:
@@ -336,14 +337,14 @@ def test_an_exception_in_the_worker_keeps_its_type_and_fields():
 
 
 def test_a_result_that_cannot_be_sent_back_is_an_error():
-    from harness.isolation import run_isolated
+    from xval.harness.isolation import run_isolated
 
     with pytest.raises(TypeError, match="cannot be sent back"):
         run_isolated(lambda: (lambda: None))
 
 
 def test_jobs_run_in_a_worker_unless_in_process_is_asked(monkeypatch):
-    from harness.isolation import IN_PROCESS_ENV, run_isolated
+    from xval.harness.isolation import IN_PROCESS_ENV, run_isolated
 
     assert run_isolated(os.getpid) != os.getpid()
     monkeypatch.setenv(IN_PROCESS_ENV, "1")
@@ -351,7 +352,7 @@ def test_jobs_run_in_a_worker_unless_in_process_is_asked(monkeypatch):
 
 
 def test_an_engine_failure_reaching_the_cli_is_a_discrepancy():
-    from harness.isolation import EngineFailed, Failure
+    from xval.harness.isolation import EngineFailed, Failure
 
     exc = EngineFailed(Failure("crashed", REASONS["segv"], 0.1))
     assert exc.exit_code == 1 and str(exc) == REASONS["segv"]
@@ -359,9 +360,9 @@ def test_an_engine_failure_reaching_the_cli_is_a_discrepancy():
 
 def _scenario_and_context(duration: float):
     """(model, description, controller, lq scenario of ``duration`` s) of the default robot."""
-    from harness.bundle import load_bundle
-    from harness.controller import design_for
-    from symbolic.model import DEFAULT_ROBOT, load_model
+    from xval.harness.bundle import load_bundle
+    from xval.harness.controller import design_for
+    from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
     model = load_model(DEFAULT_ROBOT)
     bundle = load_bundle(DEFAULT_ROBOT)
@@ -371,7 +372,7 @@ def _scenario_and_context(duration: float):
 
 @pytest.mark.parametrize("engine", ["mujoco", "bullet"])
 def test_an_isolated_run_equals_the_in_process_run(warm, engine):
-    from harness.simulate import RunConfig, run_engine
+    from xval.harness.simulate import RunConfig, run_engine
 
     model, desc, ctrl, scen = _scenario_and_context(0.2)
     cfg = RunConfig(dt=ctrl.dt, substeps=8)
@@ -386,7 +387,7 @@ def test_an_isolated_run_equals_the_in_process_run(warm, engine):
 @given(chunk=st.integers(1, 9), substeps=st.integers(1, 20))
 def test_stepping_in_chunks_is_the_same_run(warm, chunk, substeps):
     """The budget is checked between chunks of engine steps; the trajectory is bit-identical."""
-    import harness.simulate as simulate
+    import xval.harness.simulate as simulate
 
     model, desc, ctrl, scen = _scenario_and_context(0.05)
     cfg = simulate.RunConfig(dt=ctrl.dt, substeps=substeps)
@@ -402,8 +403,8 @@ def test_stepping_in_chunks_is_the_same_run(warm, chunk, substeps):
 
 def test_a_native_crash_in_a_sweep_cell_loses_only_that_cell(warm, monkeypatch):
     """Before: the pool worker died, and with it every cell still pending ("worker lost")."""
-    from harness.engines.bullet import BulletEngine
-    from harness.sweep import SweepOptions, run_sweep
+    from xval.harness.engines.bullet import BulletEngine
+    from xval.harness.sweep import SweepOptions, run_sweep
 
     inject(monkeypatch, BulletEngine, "step", "segv")
     rep = run_sweep(SweepOptions(jobs=2, engines=("mujoco", "bullet"), integrators=("euler",), substeps=(1, 2), scenarios=("passive",), duration=0.2, lockstep=False, write=False))

@@ -18,12 +18,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from junitparser import Failure, JUnitXml, Skipped
 
-from harness import compare as compare_mod
-from harness.cli import main
-from harness.junit import Case, Suite, to_xml
-from harness.report_schema import Tolerances
-from symbolic.description import load_description
-from symbolic.model import DEFAULT_ROBOT
+from xval.harness import compare as compare_mod
+from xval.harness.cli import main
+from xval.harness.junit import Case, Suite, to_xml
+from xval.harness.report_schema import Tolerances
+from xval.symbolic.description import load_description
+from xval.symbolic.model import DEFAULT_ROBOT
 
 XSD = Path(__file__).resolve().parent / "data" / "junit" / "JUnit.xsd"
 SHORT = ["--duration", "0.2", "--no-mcap", "--engines", "reference,mujoco"]

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from symbolic.base_parameters import derive_base_parameters
-from symbolic.description import load_description, parse_description
-from symbolic.kinematics import forward_kinematics
-from symbolic.model import ROBOTS, load_model
+from xval.symbolic.base_parameters import derive_base_parameters
+from xval.symbolic.description import load_description, parse_description
+from xval.symbolic.kinematics import forward_kinematics
+from xval.symbolic.model import ROBOTS, load_model
 
 # --------------------------------------------------------------------------- planar 2R
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.engines.registry import ENGINES
+from xval.harness.engines.registry import ENGINES
 
 ROOT = Path(__file__).resolve().parent.parent
 HARNESS = ROOT / "harness"

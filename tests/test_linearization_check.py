@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from engine_helpers import DESCRIPTION, require_engine
-from harness.linearization_check import (
+from xval.harness.linearization_check import (
     DEFAULT_TIMESTEP,
     discretize_euler,
     discretize_rk4,
     run_linearization_check,
 )
-from symbolic.model import load_model
+from xval.symbolic.model import load_model
 
 # Measured (eps_x = 1e-5, eps_u = 1e-3 N m, h = 1.05 ms): max|dAd| 7e-12 (FD truncation ~eps^2 and
 # roundoff in q ~ pi/2), max|dBd| 8e-14, identical in all three engines.  Tolerances leave ~100x.
@@ -84,7 +84,7 @@ def test_engine_step_jacobian_matches_symbolic(engine: str) -> None:
     json.dumps(res, allow_nan=False)
     if engine == "mujoco":
         assert "mjd_transitionFD" in r["method_A"]
-        assert "no actuators" in r["method_B"]
+        assert "mjd_transitionFD" in r["method_A"] and "centred differences" in r["method_B"]
         assert r["A_mjd_vs_by_hand"] < 1e-12
 
 

@@ -27,11 +27,11 @@ import pytest
 import websockets
 from mcap.reader import make_reader
 
-from harness import mcap_log
-from harness.cli import main
-from harness.live_view import LiveCompare, LiveServer, Stream, run_streams
-from harness.results import RunResult, Trajectory
-from symbolic.description import load_description
+from xval.harness import mcap_log
+from xval.harness.cli import main
+from xval.harness.live_view import LiveCompare, LiveServer, Stream, run_streams
+from xval.harness.results import RunResult, Trajectory
+from xval.symbolic.description import load_description
 
 REPO = Path(__file__).resolve().parents[1]
 DESCRIPTION = REPO / "symbolic" / "robots" / "scara_pendulum.toml"
@@ -165,7 +165,7 @@ def _free_port() -> int:
 
 def test_view_replays_every_scenario_of_a_run_as_its_logs_have_it(run_folder):
     total = {name: sum(map(len, _log(run_folder / f"{name}.mcap").values())) for name in ("lq", "passive")}
-    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", "view", str(run_folder), "--port", "0", "--speed", "0", "--once"],
+    proc = subprocess.Popen([sys.executable, "-m", "xval.harness.cli", "view", str(run_folder), "--port", "0", "--speed", "0", "--once"],
                             cwd=REPO, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     try:
         lines: queue.Queue[str] = queue.Queue()
@@ -232,7 +232,7 @@ def test_streams_are_paced_at_the_requested_speed(run_folder):
 
 
 def test_compare_live_streams_each_scenario_as_its_log_has_it(tmp_path):
-    from harness.compare import CompareOptions, run_compare
+    from xval.harness.compare import CompareOptions, run_compare
 
     out = tmp_path / "run"
     with LiveServer(port=0) as server:

@@ -14,11 +14,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from harness import mcap_log
-from harness.cli import main
-from harness.results import RunResult, Trajectory
-from symbolic.description import load_description
-from symbolic.model import DEFAULT_ROBOT
+from xval.harness import mcap_log
+from xval.harness.cli import main
+from xval.harness.results import RunResult, Trajectory
+from xval.symbolic.description import load_description
+from xval.symbolic.model import DEFAULT_ROBOT
 
 MAGIC = b"\x89MCAP0\r\n"
 

@@ -18,10 +18,10 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from harness import mcap_log
-from harness.results import RunResult, Trajectory
-from symbolic.description import load_description
-from symbolic.kinematics import forward_kinematics
+from xval.harness import mcap_log
+from xval.harness.results import RunResult, Trajectory
+from xval.symbolic.description import load_description
+from xval.symbolic.kinematics import forward_kinematics
 
 REPO = Path(__file__).resolve().parents[1]
 FOXGLOVE = Path(__file__).resolve().parent / "data" / "foxglove"
@@ -454,7 +454,7 @@ def _as_json(a: np.ndarray) -> list:
 
 
 def test_energy_topic_is_the_metrics_balance(mcap_file, runs):
-    from harness.metrics import energy_balance, residual_series
+    from xval.harness.metrics import energy_balance, residual_series
 
     tr = next(r for r in runs if r.simulator == "mujoco").trajectory
     en = _energy_messages(mcap_file, "mujoco")
@@ -479,13 +479,13 @@ def test_energy_residual_equals_metrics_residual(tmp_path, desc, seed, scale, k)
     tr = Trajectory(t=t, x=np.hstack([q, np.zeros_like(q)]), u=u, H=H)
     path = mcap_log.write_scenario_mcap(tmp_path / "h.mcap", "lq", [RunResult("sim", "lq", "ok", trajectory=tr)],
                                         desc, metadata={}, attachments={})
-    from harness.metrics import residual_series
+    from xval.harness.metrics import residual_series
 
     en = _energy_messages(path, "sim")
     r, W = residual_series(tr)
     assert [e["residual"] for e in en[1:]] == _as_json(r)  # bit for bit: one computation
     assert [e["W"] for e in en[1:]] == _as_json(W)
-    from harness.metrics import energy_series
+    from xval.harness.metrics import energy_series
 
     s = energy_series(tr)
     assert [e["residual"] for e in en] == _as_json(s.residual)
@@ -503,7 +503,7 @@ def test_scene_does_not_depend_on_parameter_names(tmp_path):
     """The drawing comes from frames and inertia: renaming a parameter changes nothing."""
     import re
 
-    from symbolic.description import parse_description
+    from xval.symbolic.description import parse_description
 
     text = DESCRIPTION.read_text()
     renamed = re.sub(r"\bl\b", "rod_length", re.sub(r"\br\b", "rod_radius", text))
@@ -527,8 +527,8 @@ def test_scene_does_not_depend_on_parameter_names(tmp_path):
 @settings(max_examples=30, deadline=None)
 def test_a_uniform_box_is_drawn_as_itself(dims, mass, com):
     """A link with a solid box's inertia is drawn as that box, centred at its centre of mass."""
-    from harness.mcap_scene import scene_update
-    from symbolic.description import parse_description
+    from xval.harness.mcap_scene import scene_update
+    from xval.symbolic.description import parse_description
 
     a, b, c = dims
     I = [mass * (b * b + c * c) / 12, mass * (a * a + c * c) / 12, mass * (a * a + b * b) / 12]
@@ -571,7 +571,7 @@ inertia = [[{I[0]!r}, 0.0, 0.0], [0.0, {I[1]!r}, 0.0], [0.0, 0.0, {I[2]!r}]]
 
 
 def test_colours_come_from_the_engine_registry(mcap_file):
-    from harness.engines.registry import engine_spec
+    from xval.harness.engines.registry import engine_spec
 
     def rgb(sim: str) -> tuple[float, float, float]:
         col = _scene_of(mcap_file, sim)["entities"][0]["cubes"][0]["color"]

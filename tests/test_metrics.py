@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.metrics import control_effort, energy_balance, model_energy_gap, residual_series, trajectory_errors
-from harness.results import Trajectory
+from xval.harness.metrics import control_effort, energy_balance, model_energy_gap, residual_series, trajectory_errors
+from xval.harness.results import Trajectory
 
 
 def _traj(t, q, qd, u, H, E=None):

@@ -14,9 +14,9 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from harness.engines.mujoco import MujocoEngine  # noqa: E402
-from symbolic.description import load_description  # noqa: E402
-from symbolic.model import DEFAULT_ROBOT  # noqa: E402
+from xval.harness.engines.mujoco import MujocoEngine  # noqa: E402
+from xval.symbolic.description import load_description  # noqa: E402
+from xval.symbolic.model import DEFAULT_ROBOT  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 UNSTABLE = "Nan, Inf or huge value in QACC"
@@ -61,7 +61,7 @@ def test_warnings_belong_to_the_engine_that_raised_them(desc, tmp_path, monkeypa
 def test_a_warning_outside_any_engine_goes_to_the_logger(tmp_path, monkeypatch, caplog):
     import mujoco
 
-    import harness.engines.mujoco as adapter
+    import xval.harness.engines.mujoco as adapter
 
     monkeypatch.chdir(tmp_path)
     m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><joint type='hinge'/><geom size='0.1'/></body></worldbody></mujoco>")
@@ -77,9 +77,9 @@ def test_a_fresh_process_writes_no_log_file(tmp_path):
     """The handler is installed when the adapter is imported: a new process, a NaN step, a clean cwd."""
     code = (
         "import numpy as np\n"
-        "from harness.engines.mujoco import MujocoEngine\n"
-        "from symbolic.description import load_description\n"
-        "from symbolic.model import DEFAULT_ROBOT\n"
+        "from xval.harness.engines.mujoco import MujocoEngine\n"
+        "from xval.symbolic.description import load_description\n"
+        "from xval.symbolic.model import DEFAULT_ROBOT\n"
         "d = load_description(DEFAULT_ROBOT)\n"
         "e = MujocoEngine(d, timestep=1e-3)\n"
         "t = np.zeros(d.n); t[1] = np.inf\n"

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from harness.check import run_check
-from symbolic.errors import DescriptionError
-from symbolic.model import DEFAULT_ROBOT
+from xval.harness.check import run_check
+from xval.symbolic.errors import DescriptionError
+from xval.symbolic.model import DEFAULT_ROBOT
 
 pytest.importorskip("mujoco")
 pytest.importorskip("dartpy")
@@ -81,7 +81,7 @@ def test_adapter_gravity_left_out_is_flagged(monkeypatch):
     """MuJoCo's adapter sets gravity from the description (so an MJCF
     ``<option gravity="0 0 0">`` is harmless, checked below); an adapter that
     forgot to is flagged by G and U."""
-    from harness.engines.mujoco import MujocoEngine
+    from xval.harness.engines.mujoco import MujocoEngine
 
     real = MujocoEngine.__init__
 
@@ -103,8 +103,8 @@ def test_bullet_default_damping_is_flagged_dynamically(monkeypatch, tmp_path):
     """Bullet's default 0.04 link damping is invisible to the static queries
     (calculateInverseDynamics ignores it): the static check passes, a 0.5 s
     passive comparison flags it by the lock-step gap and the energy drift."""
-    from harness.compare import CompareOptions, run_compare
-    from harness.engines.bullet import BulletEngine
+    from xval.harness.compare import CompareOptions, run_compare
+    from xval.harness.engines.bullet import BulletEngine
 
     real = BulletEngine.__init__
 

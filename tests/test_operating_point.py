@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.cli import main
-from symbolic.model import ROBOTS
+from xval.harness.cli import main
+from xval.symbolic.model import ROBOTS
 
 PLANAR = ROBOTS / "planar_2r.toml"
 PUMA = ROBOTS / "industrial_6r.toml"
@@ -51,8 +51,8 @@ def _variant(tmp_path: Path, name: str, *subs: tuple[str, str], extra: str = "")
 
 
 def test_holding_torque_is_gravity_at_the_op():
-    from harness.operating_point import holding_torque
-    from symbolic.model import load_model
+    from xval.harness.operating_point import holding_torque
+    from xval.symbolic.model import load_model
 
     model = load_model(PLANAR)
     u = holding_torque(model)
@@ -63,11 +63,11 @@ def test_holding_torque_is_gravity_at_the_op():
 
 def test_lq_holds_the_op_of_an_arm_that_needs_torque():
     """Released exactly at the op, the LQ law keeps the 2R there (it fell away before u_op was added)."""
-    from harness.bundle import load_bundle
-    from harness.controller import design_for
-    from harness.scenarios import Scenario
-    from harness.simulate import RunConfig, run_reference
-    from symbolic.model import load_model
+    from xval.harness.bundle import load_bundle
+    from xval.harness.controller import design_for
+    from xval.harness.scenarios import Scenario
+    from xval.harness.simulate import RunConfig, run_reference
+    from xval.symbolic.model import load_model
 
     bundle = load_bundle(PLANAR)
     model = load_model(PLANAR)
@@ -79,9 +79,9 @@ def test_lq_holds_the_op_of_an_arm_that_needs_torque():
 
 
 def test_controller_artifact_keeps_u_op(tmp_path):
-    from harness.bundle import load_bundle
-    from harness.controller import LQController, design_for
-    from symbolic.model import load_model
+    from xval.harness.bundle import load_bundle
+    from xval.harness.controller import LQController, design_for
+    from xval.symbolic.model import load_model
 
     model = load_model(PLANAR)
     ctrl = design_for(model, load_bundle(PLANAR).controller)
@@ -96,7 +96,7 @@ def test_controller_artifact_keeps_u_op(tmp_path):
 
 def test_puma_linearization_agrees_at_the_holding_torque():
     """The PUMA's engines linearized at u_op agree with the symbolic (A, B); at tau = 0 they differed by 4.4e-2."""
-    from harness.linearization_check import LINEARIZATION_TOLERANCE, linearization_ok, run_linearization_check
+    from xval.harness.linearization_check import LINEARIZATION_TOLERANCE, linearization_ok, run_linearization_check
 
     res = run_linearization_check(PUMA, engines=("dart", "mujoco"))
     assert np.abs(res["tau_op"]).max() > 10.0  # the shoulder holds the arm
@@ -109,7 +109,7 @@ def test_puma_linearization_agrees_at_the_holding_torque():
 
 def test_drake_is_linearized_with_its_euler_step():
     """Drake's default integrator is error-controlled; the check uses its semi-explicit Euler (5e-4 off otherwise)."""
-    from harness.linearization_check import LINEARIZATION_TOLERANCE, run_linearization_check
+    from xval.harness.linearization_check import LINEARIZATION_TOLERANCE, run_linearization_check
 
     r = run_linearization_check(PLANAR, engines=("drake",))["engines"]["drake"]
     assert r["integrator"] == "semi-explicit-euler"
@@ -117,7 +117,7 @@ def test_drake_is_linearized_with_its_euler_step():
 
 
 def test_check_exit_code_counts_the_linearization(monkeypatch, capsys):
-    import harness.linearization_check as lc
+    import xval.harness.linearization_check as lc
 
     args = ["check", PLANAR, "--engines", "dart", "--states", "5"]
     code, out, _ = _run(capsys, args)
@@ -128,7 +128,7 @@ def test_check_exit_code_counts_the_linearization(monkeypatch, capsys):
 
 
 def test_junit_linearization_case_uses_the_tolerance():
-    from harness.junit_cases import linearization_suite
+    from xval.harness.junit_cases import linearization_suite
 
     def lin(rel: float) -> dict:
         return {"tolerance": 1e-6, "engines": {"dart": {"available": True, "reference": "euler", "A_max_abs_diff": rel, "B_max_abs_diff": 0.0,
@@ -143,10 +143,10 @@ def test_junit_linearization_case_uses_the_tolerance():
 
 
 def test_bundle_without_tables_gets_the_default_scenarios_and_bryson_weights():
-    from harness.bundle import load_bundle
-    from harness.controller import design_for
-    from harness.defaults import DEFAULT_DT
-    from symbolic.model import load_model
+    from xval.harness.bundle import load_bundle
+    from xval.harness.controller import design_for
+    from xval.harness.defaults import DEFAULT_DT
+    from xval.symbolic.model import load_model
 
     bundle = load_bundle(PLANAR)
     assert list(bundle.scenarios) == ["hold", "passive", "track"]
@@ -160,9 +160,9 @@ def test_bundle_without_tables_gets_the_default_scenarios_and_bryson_weights():
 
 
 def test_bryson_inputs_from_the_bundle(tmp_path):
-    from harness.bundle import load_bundle
-    from harness.controller import design_for
-    from symbolic.model import load_model
+    from xval.harness.bundle import load_bundle
+    from xval.harness.controller import design_for
+    from xval.symbolic.model import load_model
 
     path = _variant(tmp_path, "bryson.toml", extra="\n[controller]\ndt = 0.005\nmax_error = [0.2, 0.5]\nmax_torque = [4.0, 2.0]\n")
     ctrl = design_for(load_model(path), load_bundle(path).controller)
@@ -172,7 +172,7 @@ def test_bryson_inputs_from_the_bundle(tmp_path):
 
 
 def test_underactuated_robot_gets_no_track(tmp_path):
-    from harness.bundle import load_bundle
+    from xval.harness.bundle import load_bundle
 
     path = _variant(tmp_path, "under.toml", ("actuated = [1, 2]", "actuated = [1]"))
     assert list(load_bundle(path).scenarios) == ["hold", "passive"]
@@ -185,7 +185,7 @@ def test_passive_runs_where_the_op_is_no_equilibrium(tmp_path, capsys):
     code, _, err = _run(capsys, ["compare", path, "--scenario", "passive", "--engines", "reference,dart", "--duration", "0.3",
                                  "--out", out, "--no-mcap", "--static-states", "0"])
     assert code == 0, err
-    from harness.report_schema import Report
+    from xval.harness.report_schema import Report
 
     rep = Report.from_json((out / "report.json").read_text())
     assert rep.controller is None

@@ -150,9 +150,9 @@ def _open(ws_url: str, page: Path, shot: Path) -> tuple[dict, list[str]]:
 @pytest.fixture(scope="module")
 def pages(tmp_path_factory) -> dict[str, Path]:
     """report.html, sweep.html and identification.html from short runs (about 10 s in all)."""
-    from harness.compare import CompareOptions, run_compare
-    from harness.identify import identify
-    from harness.sweep import SweepOptions, run_sweep
+    from xval.harness.compare import CompareOptions, run_compare
+    from xval.harness.identify import identify
+    from xval.harness.sweep import SweepOptions, run_sweep
 
     base = tmp_path_factory.mktemp("pages")
     run_compare(CompareOptions(out=base / "compare", mcap=False, static_states=10, duration=1.0))

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from harness.report_schema import Config, PaperRelation, Report, Robot
-from harness.report_sections import paper_check as paper_section
-from harness.report_sections import paper_verdict
-from symbolic.errors import DescriptionError
-from symbolic.model import ROBOTS
-from symbolic.paper_check import load_relations, paper_check, paper_notes
+from xval.harness.report_schema import Config, PaperRelation, Report, Robot
+from xval.harness.report_sections import paper_check as paper_section
+from xval.harness.report_sections import paper_verdict
+from xval.symbolic.errors import DescriptionError
+from xval.symbolic.model import ROBOTS
+from xval.symbolic.paper_check import load_relations, paper_check, paper_notes
 
 PENDULUM = ROBOTS / "scara_pendulum.toml"
 PAPER = ROBOTS / "scara_pendulum_paper.toml"
@@ -22,7 +22,7 @@ REL = '[[relations]]\nname = "J\'zz3"\nbase = "ZZR3"\nprinted = "rho*l^3/3"\n'
 
 @pytest.mark.parametrize("finding, why", [("7", "a number"), ('""', "empty"), ('"   "', "blank"), ('["a"]', "a list")])
 def test_a_malformed_finding_names_file_and_field(tmp_path, finding, why):
-    from symbolic.description import load_description
+    from xval.symbolic.description import load_description
 
     rel = tmp_path / RELATIONS
     rel.write_text(REL + f"finding = {finding}\n", encoding="utf-8")
@@ -32,7 +32,7 @@ def test_a_malformed_finding_names_file_and_field(tmp_path, finding, why):
 
 
 def test_a_finding_is_optional_and_kept(tmp_path):
-    from symbolic.description import load_description
+    from xval.symbolic.description import load_description
 
     rel = tmp_path / RELATIONS
     rel.write_text(REL + 'finding = "The rod  hangs\\n at a3."\n' + REL.replace("J'zz3", "J'zz4").replace("ZZR3", "ZZ4"), encoding="utf-8")
@@ -91,8 +91,8 @@ def test_page_section_says_it_uses_the_like_for_like_file(tmp_path):
 
 def test_terminal_summary_names_the_scenario_and_the_finding():
     """One scenario or several: each figure says which scenario it comes from; the paper line is the verdict."""
-    from harness.cli import summary_table
-    from harness.report_schema import ScenarioMetrics, SimulatorEntry, Verdict
+    from xval.harness.cli import summary_table
+    from xval.harness.report_schema import ScenarioMetrics, SimulatorEntry, Verdict
 
     rep = _report(str(PENDULUM), True, [ZZ3, ZZ2])
     rep.engines["mujoco"] = SimulatorEntry(scenarios={"passive": ScenarioMetrics(lockstep_gap_rad=2.5e-14)}, verdict=Verdict(agrees=True, summary="agrees"))

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from harness.cli import main
-from symbolic.errors import DescriptionError
-from symbolic.model import ROBOTS
-from symbolic.paper_check import paper_check
+from xval.harness.cli import main
+from xval.symbolic.errors import DescriptionError
+from xval.symbolic.model import ROBOTS
+from xval.symbolic.paper_check import paper_check
 
 PAPER = ROBOTS / "scara_pendulum_paper.toml"
 RELATIONS = "hoshino_furuta_table3.toml"  # the name the description's [paper] table gives
@@ -109,7 +109,7 @@ def test_a_good_relations_file_is_checked(tmp_path):
 
 def test_paper_check_needs_no_eval(tmp_path, monkeypatch):
     """The derived expressions come from the cache as text: they are parsed, never evaluated."""
-    import symbolic.paper_check as module
+    import xval.symbolic.paper_check as module
 
     desc, _ = _setup(tmp_path, (ROBOTS / RELATIONS).read_bytes())
 
@@ -125,7 +125,7 @@ def test_paper_check_needs_no_eval(tmp_path, monkeypatch):
 
 
 def test_paper_check_calls_no_eval_in_its_source():
-    import symbolic.paper_check as module
+    import xval.symbolic.paper_check as module
 
     tree = ast.parse(Path(module.__file__).read_text())
     calls = [n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)]

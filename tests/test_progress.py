@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from harness.progress import Progress, wanted
-from harness.sweep_pools import map_local
+from xval.harness.progress import Progress, wanted
+from xval.harness.sweep_pools import map_local
 
 ROOT = Path(__file__).resolve().parent.parent
 #: What a progress line writes: carriage return and erase-line.
@@ -23,8 +23,8 @@ MARK = "\r\x1b[2K"
 
 
 def _run_xval(args: list[str], stderr_tty: bool) -> tuple[int, str]:
-    """Run ``python -m harness.cli ARGS`` with stderr on a pseudo-terminal or a pipe; return (exit code, stderr text)."""
-    cmd = [sys.executable, "-c", "from harness.cli import main; main()", *args]
+    """Run ``python -m xval.harness.cli ARGS`` with stderr on a pseudo-terminal or a pipe; return (exit code, stderr text)."""
+    cmd = [sys.executable, "-c", "from xval.harness.cli import main; main()", *args]
     if not stderr_tty:
         p = subprocess.run(cmd, cwd=ROOT, capture_output=True, timeout=300, check=False)
         return p.returncode, p.stderr.decode()
@@ -118,7 +118,7 @@ def test_cli_progress_on_a_terminal_only(pendulum_model):
 
 
 def test_sweep_reports_its_reference_runs_and_each_cell(pendulum_model):
-    from harness.sweep import SweepOptions, run_sweep
+    from xval.harness.sweep import SweepOptions, run_sweep
 
     msgs: list[str] = []
     rep = run_sweep(SweepOptions(jobs=1, engines=("mujoco",), integrators=("euler",), substeps=(2, 4), scenarios=("passive",), duration=0.3, lockstep=False, write=False, out=None, progress=msgs.append))
@@ -128,7 +128,7 @@ def test_sweep_reports_its_reference_runs_and_each_cell(pendulum_model):
 
 
 def test_identify_reports_each_stage_and_engine(pendulum_model):
-    from harness.identify import identify
+    from xval.harness.identify import identify
 
     msgs: list[str] = []
     identify(engines=("mujoco",), model="dynamic", noise=(), duration=1.0, max_iter=2, progress=msgs.append)

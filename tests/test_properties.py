@@ -33,13 +33,13 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from symbolic.base_parameters import derive_base_parameters
-from symbolic.description import load_description
-from symbolic.dynamics import derive_model
-from symbolic.kinematics import numeric_chain, numeric_motions
-from symbolic.model import ROBOTS, load_model
-from symbolic.rnea import NumericChain
-from symbolic.standard_parameters import standard_parameter_names, standard_parameters
+from xval.symbolic.base_parameters import derive_base_parameters
+from xval.symbolic.description import load_description
+from xval.symbolic.dynamics import derive_model
+from xval.symbolic.kinematics import numeric_chain, numeric_motions
+from xval.symbolic.model import ROBOTS, load_model
+from xval.symbolic.rnea import NumericChain
+from xval.symbolic.standard_parameters import standard_parameter_names, standard_parameters
 
 SETTINGS = settings(
     max_examples=40,

@@ -27,7 +27,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from harness.engines.registry import ENGINE_NAMES
+from xval.harness.engines.registry import ENGINE_NAMES
 
 STATIC_TOL = 1e-12
 LOCKSTEP_GAP_RAD = 1e-8
@@ -86,17 +86,17 @@ def chains(draw) -> str:
 @pytest.mark.slow
 # no shrinking: each example derives and compiles a model (~1 s), and the
 # failing chain's whole description is in the assertion message anyway
-@settings(max_examples=50, deadline=None, phases=[Phase.explicit, Phase.reuse, Phase.generate],
+@settings(max_examples=50, deadline=None, derandomize=True, database=None, phases=[Phase.explicit, Phase.reuse, Phase.generate],
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture, HealthCheck.data_too_large])
 @given(text=chains())
 def test_random_chain_derive_export_check_and_lockstep(tmp_path_factory, text):
-    from harness.bundle import load_bundle
-    from harness.check import run_check
-    from harness.controller import design_for
-    from harness.export.models import model_file
-    from harness.linearization_check import linearization_ok, run_linearization_check
-    from harness.simulate import RunConfig, max_gap, run_engine, run_lockstep, scheme_for
-    from symbolic.model import load_model
+    from xval.harness.bundle import load_bundle
+    from xval.harness.check import run_check
+    from xval.harness.controller import design_for
+    from xval.harness.export.models import model_file
+    from xval.harness.linearization_check import linearization_ok, run_linearization_check
+    from xval.harness.simulate import RunConfig, max_gap, run_engine, run_lockstep, scheme_for
+    from xval.symbolic.model import load_model
 
     path = tmp_path_factory.mktemp("chain") / "random_chain.toml"
     path.write_text(text)

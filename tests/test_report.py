@@ -1,4 +1,4 @@
-"""``harness.report.render``: the Markdown/HTML report of a run folder."""
+"""``xval.harness.report.render``: the Markdown/HTML report of a run folder."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from harness.compare import CompareOptions, run_compare
-from harness.report import render
+from xval.harness.compare import CompareOptions, run_compare
+from xval.harness.report import render
 
 SIMS = ("reference", "mujoco", "dart", "bullet")
 
@@ -174,8 +174,8 @@ def test_schema_1_report_renders(run_dir, tmp_path):
 
 def test_identification_page_uses_the_shared_template():
     """identification.html is the shared page: the stylesheet, tables, a failure highlighted."""
-    from harness.identify_page import identification_markdown
-    from harness.page import STYLE, to_html
+    from xval.harness.identify_page import identification_markdown
+    from xval.harness.page import STYLE, to_html
 
     est = {"estimates": {"P1": 0.5, "P2": None}, "relative_error": {"P1": 1e-14, "P2": None}, "tolerance": 1e-9, "within_tolerance": False}
     result = {"true_values": {"P1": 0.5, "P2": 0.0}, "derivation": {"P1": "m1*l1**2", "P2": "V2"}, "engines": {"e1": {"dynamic": est}},

@@ -13,11 +13,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from harness import report_schema as rs
-from harness.baseline import compare_to_baseline, load_baseline
-from harness.page import to_html
-from harness.report_codec import hints
-from symbolic.errors import DescriptionError
+from xval.harness import report_schema as rs
+from xval.harness.baseline import compare_to_baseline, load_baseline
+from xval.harness.page import to_html
+from xval.harness.report_codec import hints
+from xval.symbolic.errors import DescriptionError
 
 #: A schema-1 report: the baseline committed before schema 2, kept as a fixture.
 BASELINE = Path(__file__).resolve().parent / "data" / "baseline_schema1.json"

@@ -33,14 +33,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from harness.cli import main
+from xval.harness.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--duration", "0.1", "--static-states", "0", "--no-mcap", "--engines", "reference,mujoco", "--scenario", "passive"]
 COMMANDS = {
-    "compare": (["compare", *SHORT], "harness.compare", "run_compare"),
-    "sweep": (["sweep", "--engines", "mujoco", "--integrators", "euler", "--substeps", "1,2", "--scenario", "passive", "--duration", "0.1", "--jobs", "1"], "harness.sweep", "run_sweep"),
-    "identify": (["identify", "--engines", "mujoco", "--model", "dynamic", "--noise", "0", "--duration", "0.5"], "harness.identify", "identify"),
+    "compare": (["compare", *SHORT], "xval.harness.compare", "run_compare"),
+    "sweep": (["sweep", "--engines", "mujoco", "--integrators", "euler", "--substeps", "1,2", "--scenario", "passive", "--duration", "0.1", "--jobs", "1"], "xval.harness.sweep", "run_sweep"),
+    "identify": (["identify", "--engines", "mujoco", "--model", "dynamic", "--noise", "0", "--duration", "0.5"], "xval.harness.identify", "identify"),
 }
 
 
@@ -145,7 +145,7 @@ def test_dangerous_out_folders_are_refused_before_the_run(tmp_path, capsys, monk
     arg, watched = _forbidden_case(case, tmp_path, monkeypatch)
     names_before = sorted(os.listdir(watched))
     notes = _files(watched) if case in ("cwd", "home") else None
-    calls = _sentinel(monkeypatch, "harness.compare", "run_compare")
+    calls = _sentinel(monkeypatch, "xval.harness.compare", "run_compare")
     code, out, err = _cli(capsys, ["compare", *SHORT, "--out", arg])
     assert code == 2, (code, err)
     line = _one_error_line(err)
@@ -159,8 +159,8 @@ def test_dangerous_out_folders_are_refused_before_the_run(tmp_path, capsys, monk
 
 
 def test_changed_linked_or_forged_runs_are_not_xvals(tmp_path):
-    from harness.run_folder import RunFolderRefused, claim, publishing
-    from harness.run_manifest import MANIFEST, inspect_folder
+    from xval.harness.run_folder import RunFolderRefused, claim, publishing
+    from xval.harness.run_manifest import MANIFEST, inspect_folder
 
     out = tmp_path / "run"
     with publishing(out, "test") as work:
@@ -192,7 +192,7 @@ _NAME = st.text(alphabet=string.ascii_letters + string.digits + "._-", min_size=
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=_NAME, sub=st.sampled_from(["", "sub/", "new/deeper/"]))
 def test_an_extra_file_in_a_run_is_never_deleted(name, sub):
-    from harness.run_folder import RunFolderRefused, claim, publishing
+    from xval.harness.run_folder import RunFolderRefused, claim, publishing
 
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "run"
@@ -217,7 +217,7 @@ def test_an_extra_file_in_a_run_is_never_deleted(name, sub):
 # --------------------------------------------------------------------------- SIGKILL at every step
 
 def _mutators():
-    import harness.run_folder as rf
+    import xval.harness.run_folder as rf
 
     return [(os, "mkdir"), (os, "rename"), (os, "replace"), (os, "unlink"), (os, "rmdir"), (rf, "_renameat2")]
 
@@ -271,8 +271,8 @@ ADDED = {"identification.json": b"{}\n", "plots/q.png": b"\x89PNG new"}
 
 
 def _publish(out: Path, files: dict[str, bytes], *, update: bool = False) -> None:
-    from harness.atomic import write_bytes
-    from harness.run_folder import publishing, updating
+    from xval.harness.atomic import write_bytes
+    from xval.harness.run_folder import publishing, updating
 
     with (updating if update else publishing)(out, "test") as work:
         for rel, data in files.items():
@@ -281,7 +281,7 @@ def _publish(out: Path, files: dict[str, bytes], *, update: bool = False) -> Non
 
 
 def _content(out: Path) -> dict[str, bytes] | None:
-    from harness.run_manifest import MANIFEST, inspect_folder
+    from xval.harness.run_manifest import MANIFEST, inspect_folder
 
     if not os.path.lexists(out):
         return None
@@ -290,7 +290,7 @@ def _content(out: Path) -> dict[str, bytes] | None:
 
 
 def _next_run_cleans(out: Path) -> None:
-    from harness.run_folder import claim, release
+    from xval.harness.run_folder import claim, release
 
     claim(out)
     release(out)
@@ -325,7 +325,7 @@ def test_sigkill_at_every_step_leaves_a_complete_run(tmp_path, scenario):
 
 def test_sigkill_in_the_two_rename_fallback_is_recovered_by_the_next_run(tmp_path):
     """Without renameat2 the final name can be missing for a moment; the next run puts the old run back."""
-    import harness.run_folder as rf
+    import xval.harness.run_folder as rf
 
     k, missing_seen = 1, 0
     while True:
@@ -348,7 +348,7 @@ def test_sigkill_in_the_two_rename_fallback_is_recovered_by_the_next_run(tmp_pat
 
 def test_sigkill_between_the_folder_renames_of_a_real_compare(compare_run, tmp_path):
     """The issue's case: kill `xval compare` at each rename of the run folder itself."""
-    import harness.run_folder as rf
+    import xval.harness.run_folder as rf
 
     def folder_level(args: tuple) -> bool:
         names = [Path(os.fsdecode(a)).name for a in args[:2] if isinstance(a, (str, bytes, os.PathLike))]
@@ -376,7 +376,7 @@ def test_sigkill_between_the_folder_renames_of_a_real_compare(compare_run, tmp_p
 # --------------------------------------------------------------------------- leftovers
 
 def _marked(folder: Path, pid: int, state: str, files: dict[str, bytes]) -> None:
-    from harness.run_manifest import FileEntry, Manifest, sha256_of, write_manifest
+    from xval.harness.run_manifest import FileEntry, Manifest, sha256_of, write_manifest
 
     folder.mkdir()
     for rel, data in files.items():
@@ -410,7 +410,7 @@ def test_leftovers_of_killed_runs_are_cleaned_by_the_next_compare(compare_run, t
 
 
 def test_an_orphaned_old_run_is_put_back_when_the_final_name_is_missing(tmp_path):
-    from harness.run_folder import claim, release
+    from xval.harness.run_folder import claim, release
 
     out = tmp_path / "run"
     pid_old, pid_new = _dead_pid(), _dead_pid()
@@ -425,7 +425,7 @@ def test_an_orphaned_old_run_is_put_back_when_the_final_name_is_missing(tmp_path
 # --------------------------------------------------------------------------- two writers
 
 def test_a_second_writer_is_told_who_is_writing(compare_run, tmp_path, capsys):
-    from harness.run_folder import RunFolderBusy, claim, publishing
+    from xval.harness.run_folder import RunFolderBusy, claim, publishing
 
     out = tmp_path / "run"
     shutil.copytree(compare_run, out)
@@ -464,7 +464,7 @@ def test_a_second_writer_is_told_who_is_writing(compare_run, tmp_path, capsys):
 # --------------------------------------------------------------------------- identify, report, sweep
 
 def test_identify_into_a_compare_run_keeps_the_manifest_valid(compare_run, tmp_path, capsys):
-    from harness.run_manifest import read_manifest
+    from xval.harness.run_manifest import read_manifest
 
     out = tmp_path / "run"
     shutil.copytree(compare_run, out)
@@ -495,9 +495,9 @@ def test_report_rerender_keeps_the_manifest_valid(compare_run, tmp_path, capsys)
 
 def test_sweep_replaces_only_a_folder_it_wrote(tmp_path):
     pytest.importorskip("mujoco")
-    from harness.run_folder import RunFolderRefused
-    from harness.run_manifest import read_manifest
-    from harness.sweep import SweepOptions, run_sweep
+    from xval.harness.run_folder import RunFolderRefused
+    from xval.harness.run_manifest import read_manifest
+    from xval.harness.sweep import SweepOptions, run_sweep
 
     out = tmp_path / "sweep"
     opts = dict(engines=("mujoco",), integrators=("euler",), substeps=(1, 2), scenarios=("passive",), duration=0.1, jobs=1, out=out)

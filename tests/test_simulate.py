@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from engine_helpers import require_engine
 
-from harness.controller import design_lq
-from harness.engines.registry import ENGINES
-from harness.report_schema import Tolerances
-from harness.run_files import read_npz, write_run_files
-from harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, run_engine, run_lockstep, run_reference, scheme_for
+from xval.harness.controller import design_lq
+from xval.harness.engines.registry import ENGINES
+from xval.harness.report_schema import Tolerances
+from xval.harness.run_files import read_npz, write_run_files
+from xval.harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, run_engine, run_lockstep, run_reference, scheme_for
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_rk4_is_closer_to_the_reference_than_euler(setup, reference_lq):
 @pytest.mark.mujoco
 def test_divergence_is_reported_and_stops_the_run(setup, monkeypatch):
     require_engine("mujoco")
-    from harness.engines import mujoco as mj_adapter
+    from xval.harness.engines import mujoco as mj_adapter
 
     model, desc, ctrl, scen, cfg = setup
     cls = next(v for v in vars(mj_adapter).values() if isinstance(v, type) and hasattr(v, "state") and hasattr(v, "step") and v.__module__ == mj_adapter.__name__)

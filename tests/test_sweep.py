@@ -18,8 +18,8 @@ from engine_helpers import require_engine
 from hypothesis import given
 from hypothesis import strategies as st
 
-from harness.engines.registry import ENGINE_NAMES, ENGINES, IntegratorSpec, engine_spec
-from harness.sweep import (
+from xval.harness.engines.registry import ENGINE_NAMES, ENGINES, IntegratorSpec, engine_spec
+from xval.harness.sweep import (
     Cell,
     SweepOptions,
     cells,
@@ -28,7 +28,7 @@ from harness.sweep import (
     run_cell,
     run_sweep,
 )
-from harness.sweep_grid import SWEEP_SUBSTEPS, nominal_orders
+from xval.harness.sweep_grid import SWEEP_SUBSTEPS, nominal_orders
 
 VOLATILE = {"wall_s", "wall_per_sim_s", "cell_wall_s", "pid", "traceback"}
 #: The bands the sweep accepted before the bands were derived from the registry
@@ -172,8 +172,8 @@ def test_a_crashing_engine_fails_only_its_cells(pendulum_model, monkeypatch, job
 
 
 def test_the_robot_context_is_per_file_version_and_cleared_by_a_sweep(pendulum_model, tmp_path):
-    from harness import sweep_worker
-    from symbolic.model import ROBOTS
+    from xval.harness import sweep_worker
+    from xval.symbolic.model import ROBOTS
 
     robot = tmp_path / "robot.toml"
     shutil.copy(ROBOTS / "scara_pendulum.toml", robot)
@@ -192,9 +192,9 @@ def test_the_robot_context_is_per_file_version_and_cleared_by_a_sweep(pendulum_m
 
 def test_monte_carlo_samples_keep_the_bundle_and_perturb_only_inertia(tmp_path):
     """Before: the hand-written TOML writer raised TypeError on the bundle's [scenarios.NAME] tables."""
-    from harness.bundle import load_bundle
-    from harness.monte_carlo import make_samples
-    from symbolic.model import ROBOTS
+    from xval.harness.bundle import load_bundle
+    from xval.harness.monte_carlo import make_samples
+    from xval.symbolic.model import ROBOTS
 
     src = ROBOTS / "scara_pendulum.toml"
     paths = make_samples(src, 0.05, 2, tmp_path, seed=3)
@@ -238,7 +238,7 @@ def test_dask_equals_local_pool(pendulum_model):
 
 @pytest.mark.parametrize("bad", ["0,2", "a,b", "2,2", ""])
 def test_cli_bad_substeps_exit_2(bad, tmp_path):
-    from harness.cli import main
+    from xval.harness.cli import main
 
     with pytest.raises(SystemExit) as exc:
         main(["sweep", "--substeps", bad, "--out", str(tmp_path / "o")])
@@ -247,7 +247,7 @@ def test_cli_bad_substeps_exit_2(bad, tmp_path):
 
 @pytest.mark.parametrize("args", [["--integrators", "no-such"], ["--engines", "no-such"], ["--scenario", "no-such"]])
 def test_cli_unknown_name_exit_2(args, tmp_path, capsys):
-    from harness.cli import main
+    from xval.harness.cli import main
 
     with pytest.raises(SystemExit) as exc:
         main(["sweep", *args, "--out", str(tmp_path / "o")])
@@ -258,7 +258,7 @@ def test_cli_unknown_name_exit_2(args, tmp_path, capsys):
 
 def test_cli_refuses_an_empty_grid(tmp_path, capsys):
     """Engines that have none of the named integrators are left out; when that leaves nothing, exit 2 before any work."""
-    from harness.cli import main
+    from xval.harness.cli import main
 
     one = ENGINES[0]
     other = next(i.name for e in ENGINES for i in e.integrators if i.order is not None and i.name not in one.integrator_names)
@@ -272,7 +272,7 @@ def test_cli_refuses_an_empty_grid(tmp_path, capsys):
 def test_cli_refuses_an_error_controlled_integrator(tmp_path):
     """An integrator with no fixed step cannot be swept: naming it is a usage error."""
     errctl = next(i.name for e in ENGINES for i in e.integrators if i.order is None and not any(j.name == i.name and j.order for f in ENGINES for j in f.integrators))
-    from harness.cli import main
+    from xval.harness.cli import main
 
     with pytest.raises(SystemExit) as exc:
         main(["sweep", "--integrators", errctl, "--out", str(tmp_path / "o")])

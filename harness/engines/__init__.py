@@ -1,9 +1,9 @@
 """Physics-engine adapters behind one :class:`Engine` protocol.
 
-What xval knows about each engine is in :mod:`harness.engines.registry`.
+What xval knows about each engine is in :mod:`xval.harness.engines.registry`.
 Importing this package never imports an engine: :func:`open_engine` imports
 the adapter on demand and turns a failed import into
-:class:`~symbolic.errors.EngineUnavailable` carrying the install command.
+:class:`xval.harness.errors.EngineUnavailable` carrying the install command.
 """
 
 from __future__ import annotations
@@ -11,13 +11,12 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-from harness.engines.base import BodyInertial, Engine, Setting
-from harness.engines.output_capture import quiet_known_notices
-from harness.engines.registry import ENGINE_NAMES, EngineSpec, engine_spec
-from symbolic.description import RobotDescription
-from symbolic.errors import EngineUnavailable
-
-#: Engine names in report order (see :data:`harness.engines.registry.ENGINES`).
+from xval.harness.engines.base import BodyInertial, Engine, Setting
+from xval.harness.engines.output_capture import quiet_known_notices
+from xval.harness.engines.registry import ENGINE_NAMES, EngineSpec, engine_spec
+from xval.symbolic.description import RobotDescription
+from xval.harness.errors import EngineUnavailable
+#: Engine names in report order (see :data:`xval.harness.engines.registry.ENGINES`).
 ENGINES: tuple[str, ...] = ENGINE_NAMES
 
 __all__ = ["ENGINES", "BodyInertial", "Engine", "EngineSpec", "Setting", "available_engines", "default_model_path", "engine_spec", "open_engine"]
@@ -85,6 +84,6 @@ def available_engines() -> tuple[str, ...]:
 
 def default_model_path(engine: str, desc: RobotDescription) -> Path:
     """The model file an engine loads for a description: committed, or generated into the cache."""
-    from harness.export.models import model_file
+    from xval.harness.export.models import model_file
 
     return model_file(desc, engine_spec(engine).model_format).path

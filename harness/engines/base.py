@@ -179,12 +179,11 @@ class EngineBase:
 
         ``model_path`` None: the robot's committed model in the engine's format,
         or one generated from the description into the cache
-        (:func:`harness.export.models.model_file`); ``model_source`` says which.
+        (:func:`xval.harness.export.models.model_file`); ``model_source`` says which.
         """
-        from harness.engines.registry import engine_spec
-        from harness.export.models import model_file
-        from symbolic.errors import UsageError
-
+        from xval.harness.engines.registry import engine_spec
+        from xval.harness.export.models import model_file
+        from xval.harness.errors import UsageError
         self.spec = engine_spec(self.name)
         if model_path is None:
             mf = model_file(desc, self.spec.model_format)
@@ -192,7 +191,7 @@ class EngineBase:
         else:
             self.model_source = "given by the user"
             if not Path(model_path).is_file():
-                from symbolic.errors import DescriptionError
+                from xval.symbolic.errors import DescriptionError
 
                 raise DescriptionError(str(model_path), "(file)", "missing: no such file; check the path given for the model")
         self.desc = desc

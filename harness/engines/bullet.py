@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
-from harness.engines.base import BodyInertial, EngineBase, Setting, as_vector
-from symbolic.description import RobotDescription
-from symbolic.errors import DescriptionError
+from xval.harness.engines.base import BodyInertial, EngineBase, Setting, as_vector
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.errors import DescriptionError
 
 _JOINT_TYPE = {"revolute": p.JOINT_REVOLUTE, "prismatic": p.JOINT_PRISMATIC}
 _DEFAULT_TIMESTEP = 1.0 / 240.0

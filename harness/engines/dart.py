@@ -23,10 +23,10 @@ from typing import Any
 import dartpy as dart
 import numpy as np
 
-from harness.engines.base import BodyInertial, EngineBase, as_vector
-from symbolic.description import RobotDescription
-from harness.engines.output_capture import quiet_known_notices
-from symbolic.errors import DescriptionError
+from xval.harness.engines.base import BodyInertial, EngineBase, as_vector
+from xval.symbolic.description import RobotDescription
+from xval.harness.engines.output_capture import quiet_known_notices
+from xval.symbolic.errors import DescriptionError
 
 _JOINT_TYPE = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint"}
 _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)

@@ -52,10 +52,10 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointIndex
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
-from harness.engines.base import BodyInertial, EngineBase, Setting, as_vector
-from harness.export.urdf import BASE_LINK
-from symbolic.description import RobotDescription
-from symbolic.errors import DescriptionError
+from xval.harness.engines.base import BodyInertial, EngineBase, Setting, as_vector
+from xval.harness.export.urdf import BASE_LINK
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.errors import DescriptionError
 
 #: Integrator name -> Drake integration scheme (``GetIntegrationSchemes()``), None for the discrete plant.
 INTEGRATORS: dict[str, str | None] = {

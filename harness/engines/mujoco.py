@@ -29,9 +29,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from harness.engines.base import BodyInertial, EngineBase, StepJacobian, as_vector
-from symbolic.description import RobotDescription
-from symbolic.errors import DescriptionError
+from xval.harness.engines.base import BodyInertial, EngineBase, StepJacobian, as_vector
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.errors import DescriptionError
 
 INTEGRATORS: dict[str, int] = {
     "euler": int(mujoco.mjtIntegrator.mjINT_EULER),

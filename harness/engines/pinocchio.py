@@ -8,7 +8,7 @@ configuration space (``pin.integrate``):
 * ``"rk4"``: classical 4-stage Runge–Kutta on ``(q, v)``, every stage
   configuration and the final one through ``integrate``.
 
-These are the lock-step schemes of the same names in :mod:`harness.simulate`.
+These are the lock-step schemes of the same names in :mod:`xval.harness.simulate`.
 
 Settings (all in code, each listed in ``info()["settings"]``):
 
@@ -24,7 +24,7 @@ world (Pinocchio's default).  A URDF ``continuous`` joint becomes an
 unbounded revolute joint (``JointModelRUBZ`` ..., ``nq = 2``, ``nv = 1``)
 configured as ``(cos q, sin q)``; the adapter maps ``q <-> (cos, sin)`` and
 keeps the winding number of ``q`` from the tangent increments it integrates.
-The step Jacobian is :class:`~harness.engines.base.EngineBase`'s centred
+The step Jacobian is :class:`xval.harness.engines.base.EngineBase`'s centred
 differences of one step.
 """
 
@@ -37,10 +37,10 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from harness.engines.base import BodyInertial, EngineBase, as_vector
-from harness.engines.output_capture import capture_fds
-from symbolic.description import RobotDescription
-from symbolic.errors import DescriptionError
+from xval.harness.engines.base import BodyInertial, EngineBase, as_vector
+from xval.harness.engines.output_capture import capture_fds
+from xval.symbolic.description import RobotDescription
+from xval.symbolic.errors import DescriptionError
 
 #: Pinocchio joint models accepted for each description joint kind, and whether they are (cos, sin) joints.
 _JOINT_MODELS: dict[str, dict[str, bool]] = {
@@ -56,7 +56,7 @@ _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 def load_urdf_model(path: str) -> Any:
     """Parse a URDF into a fixed-base ``pin.Model``; DescriptionError naming the file if Pinocchio refuses it."""
     if not Path(path).is_file():
-        raise DescriptionError(path, "(file)", "no such URDF file; export it with `python -m harness.export DESCRIPTION.toml`")
+        raise DescriptionError(path, "(file)", "no such URDF file; export it with `python -m xval.harness.export DESCRIPTION.toml`")
     with capture_fds() as cap:  # urdfdom prints its reason on stderr
         model, failure = None, ""
         try:

@@ -30,7 +30,7 @@ class IntegratorSpec:
         adapter's ``info()["integrator"]`` reports.
     twin : str or None
         The lock-step scheme of the symbolic twin that reproduces this
-        integrator step for step (see :mod:`harness.lockstep`); None when the
+        integrator step for step (see :mod:`xval.harness.lockstep`); None when the
         scheme is error-controlled or not reproducible.
     order : int or None
         Nominal order of global convergence (sweep bands); None when it has no
@@ -89,7 +89,7 @@ class IdentificationSpec:
         Engine steps per control period.
     tolerance_dynamic, tolerance_energy : float
         Declared bound on max |error| of the identifiable base parameters
-        that are not weakly excited (see :mod:`harness.identify_fit`),
+        that are not weakly excited (see :mod:`xval.harness.identify_fit`),
         noise-free, for the dynamic model (eq. 5) and the energy model (eq. 1).
     why : str
         How the tolerances were measured.
@@ -180,7 +180,7 @@ ENGINES: tuple[EngineSpec, ...] = (
         module="mujoco",
         distribution="mujoco",
         install="pip install mujoco",
-        adapter="harness.engines.mujoco:MujocoEngine",
+        adapter="xval.harness.engines.mujoco:MujocoEngine",
         model_format="mjcf",
         integrators=(
             IntegratorSpec("euler", "semi-implicit-euler", 1, "MuJoCo's default; " + _SIE),
@@ -202,7 +202,7 @@ ENGINES: tuple[EngineSpec, ...] = (
         module="dartpy",
         distribution="dartpy",
         install="pip install dartpy",
-        adapter="harness.engines.dart:DartEngine",
+        adapter="xval.harness.engines.dart:DartEngine",
         model_format="urdf",
         integrators=(IntegratorSpec("euler", "semi-implicit-euler", 1, "DART's only integrator; " + _SIE),),
         # semi-implicit Euler's energy error is O(h): 32 steps per period keep
@@ -217,7 +217,7 @@ ENGINES: tuple[EngineSpec, ...] = (
         module="pybullet",
         distribution="pybullet",
         install="pip install pybullet",
-        adapter="harness.engines.bullet:BulletEngine",
+        adapter="xval.harness.engines.bullet:BulletEngine",
         model_format="urdf",
         integrators=(IntegratorSpec("euler", "semi-implicit-euler", 1, "btMultiBody's only integrator; " + _SIE),),
         identification=IdentificationSpec("euler", 32, 1e-9, 2e-2, "measured at dt/32: dynamic <= 2.6e-13, energy (O(h)) <= 1.1e-2 (pendulum 1.1e-2, 2R 4.0e-3, PUMA 560 6.3e-3)"),
@@ -231,7 +231,7 @@ ENGINES: tuple[EngineSpec, ...] = (
         module="pinocchio",
         distribution="pin",
         install="pip install pin",
-        adapter="harness.engines.pinocchio:PinocchioEngine",
+        adapter="xval.harness.engines.pinocchio:PinocchioEngine",
         model_format="urdf",
         # Pinocchio computes dynamics but does not integrate: the adapter
         # advances its own aba with these schemes.
@@ -249,7 +249,7 @@ ENGINES: tuple[EngineSpec, ...] = (
         module="pydrake",
         distribution="drake",
         install="pip install drake",
-        adapter="harness.engines.drake:DrakeEngine",
+        adapter="xval.harness.engines.drake:DrakeEngine",
         model_format="urdf",
         integrators=(
             # at target accuracy 1e-8 (set by the adapter) the 2 s passive fall

@@ -1,6 +1,6 @@
 """Exporters from a robot description to engine model files (MJCF, URDF).
 
-``python -m harness.export DESCRIPTION.toml`` writes
+``python -m xval.harness.export DESCRIPTION.toml`` writes
 ``mjcf/<name>/<name>.xml`` and ``urdf/<name>/<name>.urdf``.
 """
 
@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from harness.export._format import REPO_ROOT
-from harness.export.mjcf import write_mjcf
-from harness.export.urdf import write_urdf
+from xval.harness.export._format import REPO_ROOT
+from xval.harness.export.mjcf import write_mjcf
+from xval.harness.export.urdf import write_urdf
 
 __all__ = ["REPO_ROOT", "model_paths", "write_mjcf", "write_urdf"]
 

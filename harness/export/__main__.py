@@ -1,6 +1,6 @@
 """Regenerate the MJCF and URDF model files of a description.
 
-Usage: ``python -m harness.export symbolic/robots/scara_pendulum.toml [--out ROOT]``
+Usage: ``python -m xval.harness.export symbolic/robots/scara_pendulum.toml [--out ROOT]``
 writes ``ROOT/mjcf/<name>/<name>.xml`` and ``ROOT/urdf/<name>/<name>.urdf``
 (``ROOT`` defaults to the repository root), each atomically.
 """
@@ -13,9 +13,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness.export import REPO_ROOT, model_paths, write_mjcf, write_urdf
-from symbolic.description import load_description
-from symbolic.errors import XvalError
+from xval.harness.export import REPO_ROOT, model_paths, write_mjcf, write_urdf
+from xval.symbolic.description import load_description
+from xval.symbolic.errors import XvalError
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -36,7 +36,7 @@ def write_atomic(path: Path, text: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit status."""
-    ap = argparse.ArgumentParser(prog="python -m harness.export", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m xval.harness.export", description=__doc__.splitlines()[0])
     ap.add_argument("description", type=Path, help="robot description (TOML)")
     ap.add_argument("--out", type=Path, default=REPO_ROOT, help="root folder (default: the repository)")
     args = ap.parse_args(argv)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Iterable
 
-from symbolic.description import RobotDescription
+from xval.symbolic.description import RobotDescription
 
 #: The repository root (the folder holding ``harness/``).
 REPO_ROOT = Path(__file__).resolve().parents[2]

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import sympy as sp
 
-from symbolic.description import RobotDescription
+from xval.symbolic.description import RobotDescription
 
 
 def _cos_sin(desc: RobotDescription, angle: sp.Expr) -> tuple[float, float]:

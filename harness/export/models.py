@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from harness.export._format import REPO_ROOT
-from symbolic.description import RobotDescription
+from xval.harness.export._format import REPO_ROOT
+from xval.symbolic.description import RobotDescription
 
 Format = Literal["mjcf", "urdf"]
 _SUFFIX = {"mjcf": ".xml", "urdf": ".urdf"}
@@ -76,16 +76,16 @@ def model_file(desc: RobotDescription, fmt: Format) -> ModelFile:
 
     Raises
     ------
-    symbolic.errors.CacheUnwritable
+    xval.symbolic.errors.CacheUnwritable
         When the cache folder cannot be written.
     """
     committed = committed_model(desc, fmt)
     if committed is not None and committed.is_file():
         return ModelFile(committed, False)
-    from harness.export.mjcf import write_mjcf
-    from harness.export.urdf import write_urdf
-    from symbolic.cache import cache_root
-    from symbolic.errors import CacheUnwritable
+    from xval.harness.export.mjcf import write_mjcf
+    from xval.harness.export.urdf import write_urdf
+    from xval.symbolic.cache import cache_root
+    from xval.symbolic.errors import CacheUnwritable
 
     digest = hashlib.sha256(f"{desc.digest}:{_exporter_digest()}".encode()).hexdigest()[:24]
     folder = cache_root() / "models" / f"{desc.name}-{digest}"
