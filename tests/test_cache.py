@@ -12,49 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from two_r import two_r_toml
 
 from xval.symbolic.cache import MANIFEST, cache_root, verify
 from xval.symbolic.model import load_model
 
-ROBOT = """\
-schema = "xval.robot/1"
-
-[robot]
-name = "cache_2r"
-gravity = [0.0, -9.81, 0.0]
-op = [0.1, 0.2, 0.0, 0.0]
-actuated = [1, 2]
-
-[parameters]
-
-[[joints]]
-name = "j1"
-type = "revolute"
-a = 0.0
-d = 0.0
-alpha = 0.0
-friction = 0.05
-
-[[joints]]
-name = "j2"
-type = "revolute"
-a = 0.35
-d = 0.0
-alpha = 0.0
-friction = 0.02
-
-[[links]]
-name = "l1"
-mass = 2.5
-com = [0.15, 0.01, 0.0]
-inertia = [[0.01, 0.0, 0.0], [0.0, 0.03, 0.0], [0.0, 0.0, 0.03]]
-
-[[links]]
-name = "l2"
-mass = 1.2
-com = [0.12, -0.02, 0.0]
-inertia = [[0.004, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.012]]
-"""
+ROBOT = two_r_toml("cache_2r")
 
 STATES = np.random.default_rng(2).normal(size=(6, 4))
 
