@@ -27,8 +27,6 @@ from xval.harness.engines.registry import ENGINE_NAMES, ENGINES, engine_spec, en
 
 #: xval's own simulator (the symbolic model with error control) and every engine.
 SIMULATORS = ("reference", *ENGINE_NAMES)
-#: Every integrator name some engine has.
-INTEGRATORS = tuple(dict.fromkeys(i.name for e in ENGINES for i in e.integrators))
 
 
 def _engine_list(fmt: str | None = None) -> str:

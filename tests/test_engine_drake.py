@@ -11,12 +11,12 @@ The adapter is instantiated directly (``DrakeEngine``), not through the registry
 from __future__ import annotations
 
 import os
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+from engine_helpers import urdf_with_friction
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -30,7 +30,6 @@ except ImportError as exc:  # pragma: no cover - depends on the machine
 from xval.harness.check import states
 from xval.harness.engines.base import Engine
 from xval.harness.engines.drake import FIXED_STEP, INTEGRATORS, RK3_ACCURACY, DrakeEngine
-from xval.harness.export import write_urdf
 from xval.harness.bundle import load_bundle
 from xval.harness.scenarios import Scenario
 from xval.harness.simulate import RunConfig, run_lockstep, run_reference
@@ -117,16 +116,6 @@ class Robot:
     urdf: Path
 
 
-def _write_damping(urdf: Path, desc: RobotDescription) -> None:
-    """Write each joint's viscous friction into the URDF ``<dynamics damping>`` (the exporter writes 0)."""
-    tree = ET.parse(urdf)
-    names = [j.name for j in desc.joints]
-    V = desc.friction_values()
-    for joint in tree.getroot().iter("joint"):
-        joint.find("dynamics").set("damping", repr(float(V[names.index(joint.get("name"))])))
-    tree.write(urdf)
-
-
 def _robot(name: str, folder: Path) -> Robot:
     if name == "scara_pendulum":
         path = ROBOTS / "scara_pendulum.toml"
@@ -137,11 +126,7 @@ def _robot(name: str, folder: Path) -> Robot:
     else:
         path = ROBOTS / f"{name}.toml"
     desc = load_description(path)
-    urdf = folder / f"{name}.urdf"
-    urdf.write_text(write_urdf(desc))
-    if np.any(desc.friction_values() != 0.0):
-        _write_damping(urdf, desc)
-    return Robot(desc, load_model(path), urdf)
+    return Robot(desc, load_model(path), urdf_with_friction(desc, folder / f"{name}.urdf"))
 
 
 ROBOT_PARAMS = ["scara_pendulum", "rpr_arm", pytest.param("industrial_6r", marks=pytest.mark.slow)]

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from engine_helpers import urdf_with_friction
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -27,7 +28,6 @@ except ImportError as exc:  # pragma: no cover - depends on the machine
 from xval.harness.engines.base import Engine
 from xval.harness.engines.registry import twin_scheme
 from xval.harness.engines.pinocchio import PinocchioEngine
-from xval.harness.export import write_urdf
 from xval.harness.scenarios import Scenario
 from xval.harness.simulate import RunConfig, run_lockstep
 from xval.symbolic.description import RobotDescription, load_description
@@ -108,16 +108,6 @@ class Robot:
     urdf: Path
 
 
-def _with_damping(urdf: Path, desc: RobotDescription) -> None:
-    """Write each joint's viscous friction into the URDF ``<dynamics damping>`` (the exporter writes 0)."""
-    tree = ET.parse(urdf)
-    V = desc.friction_values()
-    for joint in tree.getroot().iter("joint"):
-        k = [j.name for j in desc.joints].index(joint.get("name"))
-        joint.find("dynamics").set("damping", repr(float(V[k])))
-    tree.write(urdf)
-
-
 def _robot(name: str, folder: Path) -> Robot:
     if name == "scara_pendulum":
         path = ROBOTS / "scara_pendulum.toml"
@@ -128,11 +118,7 @@ def _robot(name: str, folder: Path) -> Robot:
     else:
         path = ROBOTS / f"{name}.toml"
     desc = load_description(path)
-    urdf = folder / f"{name}.urdf"
-    urdf.write_text(write_urdf(desc))
-    if np.any(desc.friction_values() != 0.0):
-        _with_damping(urdf, desc)
-    return Robot(desc, load_model(path), urdf)
+    return Robot(desc, load_model(path), urdf_with_friction(desc, folder / f"{name}.urdf"))
 
 
 ROBOT_PARAMS = ["scara_pendulum", "rrp_arm", pytest.param("industrial_6r", marks=pytest.mark.slow)]
