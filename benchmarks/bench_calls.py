@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_calls.py [--rounds 15] [--calls 1000] [--batch 10000] [--batch-rounds 5]
+    python benchmarks/bench_calls.py [--rounds 15] [--calls 1000] [--batch 10000] [--batch-rounds 9]
 
 Robots: the SCARA pendulum (the committed URDF), the PUMA 560 and the
 7-joint arm (URDFs written by ``xval.harness.export.write_urdf`` into a temporary
@@ -18,7 +18,9 @@ timing ``--calls`` calls at one fixed state); the figure is the median over
 rounds of the time per call, and the ratio is xval / Pinocchio (goal: <= 0.5).
 Batch: one xval call on ``--batch`` random states against a Python loop of
 Pinocchio over the same states, per state, median over ``--batch-rounds``
-interleaved rounds; the ratio is Pinocchio loop / xval batch (goal: >= 30).
+interleaved rounds; the ratio is Pinocchio loop / xval batch (goal: >= 30),
+for the exact batch (the default: bit-identical to one-state calls) and for
+``fast=True`` (libmvec's vector sin/cos).
 The models are derived into a temporary cache (cold builds, not timed here).
 """
 
@@ -81,12 +83,16 @@ def contenders(m, pin, pm, pd, q, qd, qdd, tau):
 
 
 def batch_contenders(m, pin, pm, pd, Q, QD, QDD, TAU):
+    """Batch contenders by quantity: (xval exact, xval fast=True, Pinocchio loop)."""
     QP = np.array([pin_configuration(pm, q) for q in Q])
     return {
-        "forward dynamics": (lambda: m.forward_dynamics_many(Q, QD, TAU), lambda: [pin.aba(pm, pd, a, b, c) for a, b, c in zip(QP, QD, TAU)]),
-        "mass matrix": (lambda: m.mass_matrices(Q), lambda: [pin.crba(pm, pd, a) for a in QP]),
-        "bias forces": (lambda: m.biases(Q, QD), lambda: [pin.nonLinearEffects(pm, pd, a, b) for a, b in zip(QP, QD)]),
-        "inverse dynamics": (lambda: m.inverse_dynamics_many(Q, QD, QDD), lambda: [pin.rnea(pm, pd, a, b, c) for a, b, c in zip(QP, QD, QDD)]),
+        "forward dynamics": (lambda: m.forward_dynamics_many(Q, QD, TAU), lambda: m.forward_dynamics_many(Q, QD, TAU, fast=True),
+                             lambda: [pin.aba(pm, pd, a, b, c) for a, b, c in zip(QP, QD, TAU)]),
+        "mass matrix": (lambda: m.mass_matrices(Q), lambda: m.mass_matrices(Q, fast=True), lambda: [pin.crba(pm, pd, a) for a in QP]),
+        "bias forces": (lambda: m.biases(Q, QD), lambda: m.biases(Q, QD, fast=True),
+                        lambda: [pin.nonLinearEffects(pm, pd, a, b) for a, b in zip(QP, QD)]),
+        "inverse dynamics": (lambda: m.inverse_dynamics_many(Q, QD, QDD), lambda: m.inverse_dynamics_many(Q, QD, QDD, fast=True),
+                             lambda: [pin.rnea(pm, pd, a, b, c) for a, b, c in zip(QP, QD, QDD)]),
     }
 
 
@@ -107,7 +113,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=15)
     ap.add_argument("--calls", type=int, default=1000)
     ap.add_argument("--batch", type=int, default=10000)
-    ap.add_argument("--batch-rounds", type=int, default=5)
+    ap.add_argument("--batch-rounds", type=int, default=9)
     args = ap.parse_args()
     import pinocchio as pin
 
@@ -140,7 +146,7 @@ def main() -> None:
                     for store, fn in zip(single[k], fns):
                         store.append(per_call(fn, args.calls))
             Q, QD, QDD, TAU = rng.uniform(-np.pi, np.pi, (4, args.batch, m.n))
-            batch = {k: ([], []) for k in PEERS}
+            batch = {k: ([], [], []) for k in PEERS}
             bc = batch_contenders(m, pin, pm, pd, Q, QD, QDD, TAU)
             for _ in range(args.batch_rounds):
                 for k, fns in bc.items():
@@ -148,19 +154,24 @@ def main() -> None:
                         store.append(per_call(fn, 1) / args.batch)
             for k in PEERS:
                 x, xo, p = (statistics.median(v) for v in single[k])
-                bx, bp = (statistics.median(v) for v in batch[k])
-                rows.append((label, k, x, xo, p, x / p, bx, bp, bp / bx))
-            print(f"{label}: backend {m.backend} ({m.meta.get('entry_points')}); xval vs Pinocchio max relative difference {agree:.1e}")
+                bx, bf, bp = (statistics.median(v) for v in batch[k])
+                rows.append((label, k, x, xo, p, x / p, bx, bf, bp, bp / bx, bp / bf))
+            vk = m.meta.get("vector_kernels", {})
+            print(f"{label}: backend {m.backend} ({m.meta.get('entry_points')}); vector kernels {vk.get('used') or 'none'} "
+                  f"x{vk.get('lanes')} for {', '.join(vk.get('used_functions', [])) or '-'}, fast trigonometry {'libmvec' if vk.get('fast') else 'none'}; "
+                  f"xval vs Pinocchio max relative difference {agree:.1e}")
     print()
-    head = f"{'robot':<20} {'quantity':<17} {'xval us':>8} {'out= us':>8} {'pin us':>8} {'ratio':>6}   {'batch us/state':>14} {'pin loop':>9} {'speed-up':>8}"
+    head = (f"{'robot':<20} {'quantity':<17} {'xval us':>8} {'out= us':>8} {'pin us':>8} {'ratio':>6}   "
+            f"{'exact us/st':>11} {'fast us/st':>10} {'pin loop':>9} {'exact x':>8} {'fast x':>7}")
     print(head)
     print("-" * len(head))
-    for label, k, x, xo, p, r, bx, bp, s in rows:
-        print(f"{label:<20} {k + ' (' + PEERS[k] + ')':<17.17} {x * 1e6:8.3f} {xo * 1e6:8.3f} {p * 1e6:8.3f} {r:6.2f}   {bx * 1e6:14.4f} {bp * 1e6:9.3f} {s:8.1f}")
+    for label, k, x, xo, p, r, bx, bf, bp, s, sf in rows:
+        print(f"{label:<20} {k + ' (' + PEERS[k] + ')':<17.17} {x * 1e6:8.3f} {xo * 1e6:8.3f} {p * 1e6:8.3f} {r:6.2f}   "
+              f"{bx * 1e6:11.4f} {bf * 1e6:10.4f} {bp * 1e6:9.3f} {s:8.1f} {sf:7.1f}")
     worst_ratio = max(r[5] for r in rows)
-    worst_speedup = min(r[8] for r in rows)
-    print(f"\nper call: worst xval / Pinocchio = {worst_ratio:.2f} (goal <= 0.5); "
-          f"batch: smallest speed-up over a Pinocchio loop = {worst_speedup:.1f}x (goal >= 30)")
+    print(f"\nper call: worst xval / Pinocchio = {worst_ratio:.2f} (goal <= 0.5); batch: smallest speed-up over a Pinocchio loop "
+          f"= {min(r[9] for r in rows):.1f}x exact (bit-identical to one-state calls), {min(r[10] for r in rows):.1f}x fast=True "
+          f"(libmvec sin/cos) (goal >= 30)")
 
 
 if __name__ == "__main__":

@@ -103,7 +103,7 @@ CHILD = textwrap.dedent(
         out["per function -O1"] = per
         units = generate_c(fns, specs, folder)
         t = time.perf_counter()
-        _, problem, secs = compile_units(units, cc)
+        _, problem, secs, _ = compile_units(units, cc)
         out["as built (units in parallel, hot -Og, cold -O0)"] = time.perf_counter() - t
         out["as built, units"] = secs
     elif task == "compile":

@@ -15,17 +15,25 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
-import click
+from xval.harness.interrupts import INTERRUPTED_EXIT, guard_startup, started
+
+if __name__ == "__main__" or Path(sys.argv[0]).name == "xval":
+    # the command itself (``python -m xval.harness.cli``, the ``xval`` script): a Ctrl-C
+    # while the modules below import exits 130 with one line (harness.interrupts)
+    guard_startup()
+
+from typing import TYPE_CHECKING, Any  # noqa: E402
+
+import click  # noqa: E402
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-from xval.symbolic.errors import XvalError
+from xval.symbolic.errors import XvalError  # noqa: E402
 
-from xval.harness.errors import UsageError
-from xval.harness.engines.registry import ENGINE_NAMES, engine_spec, engines_loading
+from xval.harness.errors import UsageError  # noqa: E402
+from xval.harness.engines.registry import ENGINE_NAMES, engine_spec, engines_loading  # noqa: E402
 
 
 def _engine_list(fmt: str | None = None) -> str:
@@ -163,9 +171,10 @@ from xval.harness import cli_check, cli_runs, cli_studies  # noqa: E402,F401
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI, turning user errors into a message and exit code 2."""
     try:
+        started()  # from here a Ctrl-C is a KeyboardInterrupt, which the command handles
         _run(argv)
     except KeyboardInterrupt:  # a Ctrl-C that reaches us while exiting (a latched one re-raised in cleanup)
-        sys.exit(130)
+        sys.exit(INTERRUPTED_EXIT)
 
 
 def _run(argv: list[str] | None) -> None:
@@ -173,7 +182,7 @@ def _run(argv: list[str] | None) -> None:
         cli.main(args=argv, prog_name="xval", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("interrupted", err=True)
-        sys.exit(130)
+        sys.exit(INTERRUPTED_EXIT)
     except click.ClickException as exc:
         exc.show()
         sys.exit(2)
@@ -182,13 +191,13 @@ def _run(argv: list[str] | None) -> None:
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         click.echo("xval: interrupted; no partial files were left under their final names", err=True)
-        sys.exit(130)
+        sys.exit(INTERRUPTED_EXIT)
     except ImportError as exc:
         if not isinstance(exc.__context__, KeyboardInterrupt):
             raise
         # Ctrl-C inside an import surfaces as "initialization failed": it is still an interruption
         click.echo("xval: interrupted; no partial files were left under their final names", err=True)
-        sys.exit(130)
+        sys.exit(INTERRUPTED_EXIT)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     sys.exit(0)

@@ -65,6 +65,7 @@ def derive(robot: Path | None, as_json: bool, rebuild: bool, quiet: bool = False
         "eliminated": meta["eliminated"],
         "backend": model.backend,
         "fallback_reason": meta.get("fallback_reason", ""),
+        "vector_kernels": meta.get("vector_kernels", {}),
         "timings_s": timings,
         "paper_check": [{k: c[k] for k in ("name", "printed", "derived", "agrees", "difference", "finding", "like_for_like")} for c in checks],
     }
@@ -92,6 +93,11 @@ def derive(robot: Path | None, as_json: bool, rebuild: bool, quiet: bool = False
                 if c["finding"]:
                     click.echo(f"          {'':<6} {c['finding']}")
     click.echo(f"\nbackend: {model.backend}" + (f" ({meta['fallback_reason']})" if meta.get("fallback_reason") else ""))
+    vk = meta.get("vector_kernels") or {}
+    if vk.get("used"):
+        click.echo(f"batches: {vk['used']} kernels, {vk['lanes']} states at a time, for {', '.join(sorted(vk['used_functions']))}")
+    elif model.backend == "c":
+        click.echo("batches: one state at a time (no vector kernels on this CPU or build)")
     d = timings
     click.echo(f"cache {d['cache']} ({(d['this_run_s'] or 0) * 1e3:.1f} ms this run); derivation {d['derivation_s']:.2f} s, "
                f"code generation {d['code_generation_s']:.2f} s, compilation {(d['compilation_s'] or 0):.2f} s when built")

@@ -3,14 +3,30 @@
 SciPy's DOPRI5 and CasADi's CVODES call back into Python and turn a
 KeyboardInterrupt raised there into a failed solver step, which a run would
 record as "failed" and carry on.  :class:`SigintLatch` remembers the signal so
-that the run can raise it again at its next checkpoint.
+that the run can raise it again at its next checkpoint, and holds it back
+(:meth:`SigintLatch.deferred`) while a worker process is started and recorded,
+so that no worker is ever started without being stopped again.
+
+:func:`guard_startup` covers the command's own start: a Ctrl-C while
+``xval`` still imports its modules ends it with exit 130 and one line, never
+a traceback (nothing is written before the command runs).
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import signal
 import threading
+from collections.abc import Iterator
 from types import FrameType, TracebackType
+
+#: Exit status of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+INTERRUPTED_EXIT = 130
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 class SigintLatch:
@@ -25,13 +41,18 @@ class SigintLatch:
         self.fired = False
         self._prev: object = None
         self._installed = False
+        self._holding = 0  # nesting depth of deferred()
+        self._held = False  # a Ctrl-C came while holding
 
     def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
         self.fired = True
+        if self._holding:
+            self._held = True
+            return
         raise KeyboardInterrupt
 
     def __enter__(self) -> "SigintLatch":
-        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        if _main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             self._prev = signal.signal(signal.SIGINT, self._on_sigint)
             self._installed = True
         return self
@@ -45,3 +66,65 @@ class SigintLatch:
         """Raise KeyboardInterrupt if Ctrl-C was pressed since the run began."""
         if self.fired:
             raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Hold a Ctrl-C back until the block ends, then raise it (a block that raises keeps its own exception).
+
+        For steps that must not be cut in two: forking a worker and recording
+        it for cleanup, stopping the workers.  SIGINT is also blocked in the
+        signal mask, so a worker forked inside starts (and stays) with it
+        blocked: a Ctrl-C at the terminal, which reaches the whole process
+        group, interrupts this process only, and this process stops its
+        workers.  Outside the main thread, or with the latch not installed
+        (a caller's own SIGINT handler), the block runs unchanged.
+        """
+        if not (self._installed and _main_thread()):
+            yield
+            return
+        self._holding += 1
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a pending SIGINT is handled now: held, not raised
+            self._holding -= 1
+        if self._held and not self._holding:
+            self._held = False
+            raise KeyboardInterrupt
+
+
+class _StartupGuard:
+    """SIGINT while the command starts: one line on stderr and exit 130 at once (see :func:`guard_startup`)."""
+
+    def __init__(self) -> None:
+        self.active = False
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        os.write(2, b"xval: interrupted while starting; nothing was written\n")
+        os._exit(INTERRUPTED_EXIT)  # only imports have run: no file is open for writing, no worker exists
+
+
+_GUARD = _StartupGuard()
+
+
+def guard_startup() -> bool:
+    """Until :func:`started`, end this process with exit 130 on Ctrl-C (the command's modules are still importing).
+
+    Installed only in the main thread, over Python's default handler, once
+    (True when this call installed it).  Without it a Ctrl-C in the first
+    second of ``xval`` ends it with a traceback and a death by SIGINT.
+    """
+    if _GUARD.active or not _main_thread() or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return False
+    signal.signal(signal.SIGINT, _GUARD)
+    _GUARD.active = True
+    return True
+
+
+def started() -> None:
+    """Give SIGINT back to Python's default handler (KeyboardInterrupt) if :func:`guard_startup` holds it."""
+    if _GUARD.active and _main_thread():
+        if signal.getsignal(signal.SIGINT) is _GUARD:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        _GUARD.active = False

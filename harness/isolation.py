@@ -19,7 +19,9 @@ picklable result.  When the worker does not return, the job raises
 An exception the job raises is raised again in the caller, with its type and
 attributes (a :class:`xval.symbolic.errors.DescriptionError` stays one), so the
 callers keep the meaning they had in-process.  A ``KeyboardInterrupt`` in the
-worker is raised in the caller; one in the caller kills the worker first.
+worker is raised in the caller; one in the caller kills the worker first.  Workers
+forked by ``xval compare`` start with SIGINT blocked (:mod:`xval.harness.interrupts`):
+there the parent alone takes a Ctrl-C and stops them.
 
 ``XVAL_IN_PROCESS=1`` runs every job in xval's own process instead (for a
 debugger or a profiler); so does a job started from inside a worker.  Off

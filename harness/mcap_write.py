@@ -14,13 +14,9 @@ at a few tens of milliseconds per file.  Most of the writing time is
 from __future__ import annotations
 
 import gc
-import io
 import json
-import math
 import mimetypes
-import multiprocessing as mp
 import os
-import struct
 import time
 from collections import Counter
 from collections.abc import Mapping
@@ -33,13 +29,13 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
 from xval.harness.atomic import atomic_open
 from xval.harness.jsonable import to_jsonable
+from xval.harness.mcap_bulk import add_messages_bulk as _add_messages_bulk  # looked up at each call (tests replace it)
 from xval.harness.mcap_messages import Message, simulator_messages
 from xval.harness.mcap_scene import TWIN_PREFIX, link_shapes
 from xval.harness.mcap_schema import schema_bytes
 from xval.harness.results import RunResult
 from xval.symbolic.kinematics import numeric_chain
-
-__all__ = ["CHUNK_SIZE", "COMPRESSION", "PROFILE", "RUNS_METADATA", "RUN_METADATA", "LoggedRun", "PendingMcap", "ScenarioLog", "logged_runs",
+__all__ = ["CHUNK_SIZE", "COMPRESSION", "PROFILE", "RUNS_METADATA", "RUN_METADATA", "LoggedRun", "ScenarioLog", "logged_runs",
            "scenario_log", "write_scenario_mcap"]
 
 #: Chunk compression used by :func:`write_scenario_mcap` (see the module docstring).
@@ -173,7 +169,6 @@ def write_scenario_mcap(
     engine_steps: bool = False,
     twins: Mapping[str, str] | None = None,
     layout: bool = False,
-    prepared: PendingMcap | None = None,
 ) -> Path:
     """Write one scenario's runs of every simulator into one MCAP file, atomically.
 
@@ -206,10 +201,6 @@ def write_scenario_mcap(
     layout : bool
         Also write the Foxglove layout ``<stem>.foxglove-layout.json`` next to the file
         (:mod:`xval.harness.foxglove_layout`), made from the written file's channels.
-    prepared : PendingMcap, optional
-        Started earlier with the same ``scenario``, ``runs``, ``desc``, ``reference``,
-        ``engine_steps`` and ``twins``: its worker, which has the messages written
-        already, finishes the file (the same records as without it).
 
     Returns
     -------
@@ -219,9 +210,6 @@ def write_scenario_mcap(
     final = Path(path)
     metadata = dict(metadata or {})
     attachments = dict(attachments or {})
-    if prepared is not None:
-        prepared.submit(final, metadata=metadata, attachments=attachments, layout=layout)
-        return prepared.result()
     log = scenario_log(scenario, runs, desc, reference=reference, engine_steps=engine_steps, twins=twins)
     # mcap-python writes a zero-length SummaryOffset for every enabled but empty summary
     # group, which `pymcap-cli doctor` reports as an error: enable only non-empty groups.
@@ -342,92 +330,6 @@ def _start(f: Any, scenario: str, channels: list[tuple[str, str]], messages: lis
     return w
 
 
-#: The library's own ``Writer.add_message``, whose records :func:`_add_messages_bulk` reproduces.
-_STOCK_ADD_MESSAGE = Writer.add_message
-#: A Message record's opcode, length, channel id, sequence, log and publish time (MCAP specification, "Message").
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
-
-
-def _add_messages_bulk(w: Writer, channel_ids: dict[str, int], messages: list[Message]) -> bool:
-    """Every message into ``w``'s chunks at once: the same bytes as ``w.add_message`` one by one.
-
-    ``Writer.add_message`` costs ~6 us a message in Python (a record object, five
-    small writes and a seek into the chunk buffer, the statistics); here each
-    message is one packed header and its data, joined per chunk, and the
-    chunk builder, the statistics and the chunk-closing rule (a chunk is
-    closed once it holds more than ``chunk_size`` bytes) are updated as
-    ``add_message`` updates them.  The chunks themselves are still closed,
-    compressed and indexed by the writer.  Returns False, writing nothing,
-    when this ``mcap`` version's writer lacks the state used here, or when
-    ``add_message`` is not the library's own (a subclass or a wrapper): the
-    caller then adds the messages one by one through it.
-    """
-    if type(w).add_message is not _STOCK_ADD_MESSAGE:
-        return False
-    try:
-        cb = w._Writer__chunk_builder  # type: ignore[attr-defined]
-        stats = w._Writer__statistics  # type: ignore[attr-defined]
-        chunk_size = w._Writer__chunk_size  # type: ignore[attr-defined]
-        close_chunk = w._Writer__finalize_chunk  # type: ignore[attr-defined]
-        cb.record_writer.count, cb.num_messages, cb.message_indices, stats.channel_message_counts  # noqa: B018
-    except AttributeError:
-        return False
-    if cb is None:  # unchunked file: nothing to batch
-        return False
-    from mcap.records import MessageIndex
-
-    head = _MESSAGE_HEAD.pack
-    seq: Counter[int] = Counter()
-    parts: list[bytes] = []
-    index: dict[int, list[tuple[int, int]]] = {}
-    offset = cb.record_writer.count  # the first chunk already holds the schemas and channels
-    lo = hi = 0
-    count = 0
-
-    def flush() -> None:
-        """The messages gathered so far into the open chunk, as add_message leaves it."""
-        if not count:
-            return
-        cb.record_writer.write(b"".join(parts))
-        cb.message_start_time = lo if cb.num_messages == 0 else min(cb.message_start_time, lo)
-        cb.message_end_time = max(cb.message_end_time, hi)
-        cb.num_messages += count
-        for ch, records in index.items():
-            if ch in cb.message_indices and cb.message_indices[ch].records:
-                cb.message_indices[ch].records.extend(records)
-            else:
-                cb.message_indices[ch] = MessageIndex(channel_id=ch, records=records)
-            stats.channel_message_counts[ch] += len(records)
-        stats.message_start_time = lo if stats.message_count == 0 else min(stats.message_start_time, lo)
-        stats.message_end_time = max(stats.message_end_time, hi)
-        stats.message_count += count
-
-    for ns, topic, data in messages:
-        ch = channel_ids[topic]
-        s = seq[ch]
-        seq[ch] = s + 1
-        if count == 0:
-            lo = hi = ns
-        elif ns < lo:
-            lo = ns
-        elif ns > hi:
-            hi = ns
-        records = index.get(ch)
-        if records is None:
-            records = index[ch] = []
-        records.append((ns, offset))
-        parts.append(head(0x05, 22 + len(data), ch, s, ns, ns))
-        parts.append(data)
-        offset += 31 + len(data)
-        count += 1
-        if offset > chunk_size:  # add_message's rule: close the chunk once it outgrows chunk_size
-            flush()
-            close_chunk()
-            parts, index, offset, count = [], {}, cb.record_writer.count, 0
-    flush()
-    return True
-
-
 def _finish(w: Writer, messages: list[Message], metadata: dict[str, Any], simulators: dict[str, str], attachments: dict[str, bytes]) -> None:
     """Write the metadata records and attachments after the messages, and the summary."""
     w.add_metadata(RUN_METADATA, {str(k): v if isinstance(v, str) else _json_text(v) for k, v in metadata.items()})
@@ -448,97 +350,3 @@ def _index(log: ScenarioLog, attach: bool) -> IndexType:
     if attach:
         index |= IndexType.ATTACHMENT
     return index
-
-
-class PendingMcap:
-    """One scenario's MCAP file, prepared in a forked worker while the caller goes on.
-
-    The worker (:func:`xval.harness.isolation.start_isolated`) inherits the runs,
-    builds the scenario's log and writes every message into memory at once; the
-    records that need the finished run (the ``xval.run`` metadata, the
-    attachments) and the file's name are sent by :meth:`submit`, and
-    :meth:`result` waits for the file.  The file holds the same records, in the
-    same order, as :func:`write_scenario_mcap` with the same arguments writes.
-    With isolation off (``XVAL_IN_PROCESS=1``, inside a worker) everything runs in
-    :meth:`result`, in this process, and so it does when the worker dies.
-
-    Parameters
-    ----------
-    scenario, runs, desc, reference, engine_steps, twins
-        As for :func:`write_scenario_mcap`.
-    attach : bool
-        Whether :meth:`submit` will be given attachments (the summary's
-        attachment index is written only then).
-    """
-
-    def __init__(self, scenario: str, runs: list[RunResult], desc: Any, *, reference: str = "reference",
-                 engine_steps: bool = False, twins: Mapping[str, str] | None = None, attach: bool = True) -> None:
-        from xval.harness.isolation import isolation_enabled, start_isolated
-
-        self._args = (scenario, runs, desc, reference, engine_steps, twins, attach)
-        self._job: Any = None
-        self._sent: tuple[Path, dict[str, Any], dict[str, bytes], bool] | None = None
-        if isolation_enabled():
-            ctx = mp.get_context("fork")
-            reader, self._writer = ctx.Pipe(duplex=False)
-            # no heartbeats: the worker waits, idle, for as long as the run goes on
-            self._job = start_isolated(_worker, reader, self._writer, *self._args, stall_s=math.inf)
-            reader.close()
-
-    def submit(self, path: str | os.PathLike[str], *, metadata: dict[str, Any] | None = None,
-               attachments: dict[str, bytes] | None = None, layout: bool = False) -> None:
-        """Send the file name, the ``xval.run`` metadata and the attachments (see :func:`write_scenario_mcap`)."""
-        attachments = dict(attachments or {})
-        if bool(attachments) != self._args[-1]:
-            raise ValueError(f"attachments {sorted(attachments)} given, but the log was started with attach={self._args[-1]}")
-        self._sent = (Path(path), dict(metadata or {}), attachments, layout)
-        if self._job is not None:
-            try:
-                self._writer.send((str(path), self._sent[1], attachments))
-            except OSError:  # the worker has already ended: result() says why
-                pass
-            self._writer.close()
-
-    def result(self) -> Path:
-        """Wait for the file (written atomically) and return its path; the worker's exception is raised here."""
-        if self._sent is None:
-            raise RuntimeError("PendingMcap.result() before submit()")
-        final, metadata, attachments, layout = self._sent
-        if self._job is not None:
-            from xval.harness.isolation import EngineFailed
-
-            try:
-                self._job.result()
-            except EngineFailed:  # the worker died (a native crash): written here, as without it
-                self._job = None
-        if self._job is None:
-            scenario, runs, desc, reference, engine_steps, twins, _ = self._args
-            write_scenario_mcap(final, scenario, runs, desc, reference=reference, metadata=metadata, attachments=attachments,
-                                engine_steps=engine_steps, twins=twins, layout=layout)
-            return final
-        if layout:
-            from xval.harness.foxglove_layout import write_layout
-
-            write_layout(final)
-        return final
-
-    def cancel(self) -> None:
-        """Stop the worker if it still runs (the file is not written)."""
-        if self._job is not None:
-            self._job.cancel()
-            self._writer.close()
-
-
-def _worker(reader: Any, writer: Any, scenario: str, runs: list[RunResult], desc: Any, reference: str, engine_steps: bool,
-            twins: Mapping[str, str] | None, attach: bool) -> str:
-    """The worker side of :class:`PendingMcap`: the messages first, then, once sent, the rest and the file."""
-    writer.close()  # the parent's end: EOF here when the parent is gone
-    gc.disable()  # see scenario_log; this process ends after the file
-    log = scenario_log(scenario, runs, desc, reference=reference, engine_steps=engine_steps, twins=twins)
-    buf = io.BytesIO()
-    w = _start(buf, scenario, log.channels, log.messages, _index(log, attach))
-    path, metadata, attachments = reader.recv()
-    _finish(w, log.messages, metadata, log.header, attachments)
-    with atomic_open(path, "wb") as f:
-        f.write(buf.getbuffer())
-    return path

@@ -8,7 +8,9 @@ trajectories with known answers.  The energy balance is computed once, in
 topic both read it.  With joint friction (a
 :class:`xval.harness.metrics_dissipation.JointFriction`) the balance is
 ``dH_k - W_k + W_d,k = 0``: the work ``W_d`` the friction dissipates over the
-interval is accounted (:mod:`xval.harness.metrics_dissipation`).
+interval is accounted: integrated beside the run where the trajectory carries it
+(:mod:`xval.harness.reference_dissipation`), else estimated from the samples
+(:mod:`xval.harness.metrics_dissipation`).
 """
 
 from __future__ import annotations
@@ -157,9 +159,10 @@ def energy_series(traj: Trajectory, friction: JointFriction | None = None) -> En
     """The energy balance at every control instant (the one place it is computed).
 
     With the torque held over ``[t_k, t_k+1]`` the supplied work is exactly
-    ``u_k . (q_k+1 - q_k)``; ``friction`` (None: none) dissipates
-    :func:`xval.harness.metrics_dissipation.dissipated_work`.  Non-finite samples (a diverged
-    run) propagate as NaN or inf without warnings.
+    ``u_k . (q_k+1 - q_k)``; ``friction`` (None: none) dissipates the trajectory's own
+    ``dissipated`` (integrated beside the run) where it has one, else
+    :func:`xval.harness.metrics_dissipation.dissipated_work` on the samples.  Non-finite samples
+    (a diverged run) propagate as NaN or inf without warnings.
     """
     K1 = len(traj.t)
     q = np.asarray(traj.q, float)[:K1]
@@ -173,7 +176,10 @@ def energy_series(traj: Trajectory, friction: JointFriction | None = None) -> En
             work[1:] = np.sum(u[:-1] * np.diff(q, axis=0), axis=1)
             dH[1:] = np.diff(H)
             if friction is not None and friction.any:
-                Wd[1:] = dissipated_work(np.asarray(traj.t, float)[:K1], q, np.asarray(traj.qd, float)[:K1], friction)
+                if traj.dissipated is not None:   # integrated beside the run (harness.reference_dissipation)
+                    Wd[1:] = np.asarray(traj.dissipated, float)[1:K1]
+                else:
+                    Wd[1:] = dissipated_work(np.asarray(traj.t, float)[:K1], q, np.asarray(traj.qd, float)[:K1], friction)
         residual = dH - work + Wd
         work_total = np.cumsum(work)
         Wd_total = np.cumsum(Wd)

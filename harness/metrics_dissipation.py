@@ -18,11 +18,18 @@ integrated on the quartic that also matches it (error O(h^5)).
 A simulator that integrates the regularised law ``Fs tanh(qd / eps)`` instead of ``Fs sign(qd)``
 (the reference integrators, :data:`xval.harness.defaults.COULOMB_EPS`) dissipates
 ``Fs int qd tanh(qd/eps) dt``: :attr:`JointFriction.coulomb_eps` says so, and the difference
-from the total variation is integrated by Gauss-Legendre on each monotone piece.
+from the total variation is integrated by Gauss-Legendre on each monotone piece.  The law itself
+is :meth:`JointFriction.coulomb_sign` (:func:`regularised_sign`), which the reference's own
+right-hand side uses too (:func:`xval.harness.reference_dissipation.reference_rhs`).
+
+A run can do better than its samples: :mod:`xval.harness.reference_dissipation` integrates
+``W_d`` beside the reference's own integration (exact to its tolerance, reversals included), and
+:func:`xval.harness.metrics.energy_series` takes a trajectory's ``dissipated`` where it has one.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +82,35 @@ class JointFriction:
     def any(self) -> bool:
         """Whether any coefficient is non-zero."""
         return bool(np.any(self.viscous) or np.any(self.coulomb) or np.any(self.offset))
+
+    def coulomb_sign(self, qd: np.ndarray) -> np.ndarray:
+        """The Coulomb law's sign function: ``sign(qd)``, or :func:`regularised_sign` with ``coulomb_eps``."""
+        return np.sign(qd) if self.coulomb_eps is None else regularised_sign(qd, self.coulomb_eps)
+
+    def power_fn(self) -> Callable[[np.ndarray], float]:
+        """The power the friction takes out at the rates ``qd`` (shape (n,)), ``qd . f(qd)``, W, as a function.
+
+        ``f(qd) = Fv qd + Fs coulomb_sign(qd) + Fo``: one term per kind, ``Fv . qd^2``,
+        ``Fs . (qd coulomb_sign(qd))``, ``Fo . qd``; a kind that is zero on every joint is left out
+        (the function is a right-hand side's, called ~1e5 times a run).
+        """
+        fv, fs, fo = self.viscous, self.coulomb, self.offset
+        law = self.coulomb_sign
+        terms: list[Callable[[np.ndarray], float]] = []
+        if fv.any():
+            terms.append(lambda qd: np.dot(fv, qd * qd))
+        if fs.any():
+            terms.append(lambda qd: np.dot(fs, qd * law(qd)))
+        if fo.any():
+            terms.append(lambda qd: np.dot(fo, qd))
+        if len(terms) == 1:
+            return terms[0]
+        return lambda qd: sum(term(qd) for term in terms)
+
+
+def regularised_sign(v: np.ndarray, eps: float) -> np.ndarray:
+    """``tanh(v / eps)``: the regularised Coulomb law's sign (:data:`xval.harness.defaults.COULOMB_EPS`)."""
+    return np.tanh(v / eps)
 
 
 def _hermite(q0: np.ndarray, q1: np.ndarray, v0: np.ndarray, v1: np.ndarray, h: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -158,7 +194,7 @@ def _tanh_correction(A: np.ndarray, B: np.ndarray, C: np.ndarray, s: np.ndarray,
         a, b = s[..., p], s[..., p + 1]
         nodes = a[..., None] + (b - a)[..., None] * (x + 1) / 2   # (K, n, G)
         v = A[..., None] * nodes**2 + B[..., None] * nodes + C[..., None]
-        f = np.abs(v) - v * np.tanh(v / eps)
+        f = np.abs(v) - v * regularised_sign(v, eps)
         total += (b - a) / 2 * (f * w).sum(axis=-1)
     return total
 

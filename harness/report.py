@@ -23,7 +23,6 @@ from __future__ import annotations
 import gc
 import io
 import json
-import math
 import multiprocessing as mp
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -129,7 +128,7 @@ def trajectories_of(scenario: str, sims: list[str], runs: Mapping[str, Any]) -> 
             continue
         buf = io.BytesIO()
         arrays = {"t": traj.t, "x": traj.x, "u": traj.u, "H": traj.H}
-        arrays.update({k: getattr(traj, k) for k in ("engine_energy", "fine_t", "fine_x") if getattr(traj, k) is not None})
+        arrays.update({k: getattr(traj, k) for k in ("engine_energy", "fine_t", "fine_x", "dissipated") if getattr(traj, k) is not None})
         np.savez(buf, **arrays)
         buf.seek(0)
         traj = read_npz(buf)  # type: ignore[arg-type]
@@ -204,8 +203,9 @@ class FigureWorker:
         if isolation_enabled():
             ctx = mp.get_context("fork")
             reader, self._writer = ctx.Pipe(duplex=False)
-            # no heartbeats: the worker waits, idle, for as long as the runs take
-            self._job = start_isolated(_draw_in_worker, reader, self._writer, robot, stall_s=math.inf)
+            # the worker beats while it waits for the runs (every wait bounded: a lost parent or a stuck
+            # worker is a stall, and the figures are then drawn here)
+            self._job = start_isolated(_draw_in_worker, reader, self._writer, robot)
             reader.close()
 
     def draw(self, scenarios: tuple[str, ...], conserve_energy: frozenset[str], trajs: dict[str, dict[str, Any]], notes: list[str]) -> None:
@@ -254,6 +254,10 @@ def _draw_in_worker(reader: Any, writer: Any, robot: Any) -> tuple[list[Figure],
     import xval.harness.metrics  # noqa: F401
     import xval.symbolic.kinematics  # noqa: F401
 
+    from xval.harness.isolation import heartbeat
+
+    while not reader.poll(10.0):
+        heartbeat()
     scenarios, conserve, trajs, notes = reader.recv()
     # matplotlib allocates ~10^5 short-lived objects per figure; the cyclic GC would
     # rescan the inherited heap (sympy, the runs) at every full collection, ~0.15 s each.

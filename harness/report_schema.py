@@ -181,8 +181,8 @@ class EnergyBalance:
     with the Coulomb law the run integrated); 0 without friction.  With Coulomb friction
     ``balance_residual_max_J`` is taken over the intervals without a Coulomb reversal, and the
     intervals with one (where the samples' interpolant misses the kink of ``q``) are reported
-    apart: ``coulomb_reversal_residual_max_J`` over ``coulomb_reversal_intervals`` of them.
-    Reports written before these fields decode them as None.
+    apart: ``coulomb_reversal_residual_max_J`` over ``coulomb_reversal_intervals`` of them (none
+    when ``W_d`` was integrated beside the run, as the reference's is).  Reports written before these fields decode them as None.
     """
 
     balance_residual_max_J: float | None = lower()

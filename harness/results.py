@@ -31,6 +31,11 @@ class Trajectory:
         The engine's own kinetic and potential energy, J, where it has one.
     fine_t, fine_x : numpy.ndarray or None
         Optional samples at every engine step.
+    dissipated : numpy.ndarray or None, shape (K+1,)
+        Work the joint friction dissipated over the interval ending at ``t[k]`` (0 at k = 0), J,
+        integrated beside the run's own integration
+        (:func:`xval.harness.reference_dissipation.reference_dissipation`); None: the energy
+        balance estimates it from the samples (:mod:`xval.harness.metrics_dissipation`).
     """
 
     t: np.ndarray
@@ -40,6 +45,7 @@ class Trajectory:
     engine_energy: np.ndarray | None = None
     fine_t: np.ndarray | None = None
     fine_x: np.ndarray | None = None
+    dissipated: np.ndarray | None = None
 
     @property
     def n(self) -> int:

@@ -46,7 +46,7 @@ def write_run_files(folder: Path, runs: list[RunResult], desc) -> list[Path]:
         cols = " ".join(["t"] + [f"x{i + 1}" for i in range(2 * n)] + [f"u{i + 1}" for i in range(len(act))])
         written.append(write_text(folder / f"{run.simulator}.sim-log", f"# {cols}\n" + _table(log, " ")))
         arrays = {"t": traj.t, "x": traj.x, "u": traj.u, "H": traj.H}
-        for key in ("engine_energy", "fine_t", "fine_x"):
+        for key in ("engine_energy", "fine_t", "fine_x", "dissipated"):
             val = getattr(traj, key)
             if val is not None:
                 arrays[key] = val
@@ -67,4 +67,5 @@ def read_npz(path: Path) -> Trajectory:
             engine_energy=z["engine_energy"] if "engine_energy" in z else None,
             fine_t=z["fine_t"] if "fine_t" in z else None,
             fine_x=z["fine_x"] if "fine_x" in z else None,
+            dissipated=z["dissipated"] if "dissipated" in z else None,
         )

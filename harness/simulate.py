@@ -30,6 +30,7 @@ import numpy as np
 from xval.harness.controller import LQController
 from xval.harness.defaults import COULOMB_EPS, DEFAULT_SUBSTEPS
 from xval.harness.isolation import EngineFailed, IsolatedJob, heartbeat, isolation_enabled, preload_engine, start_isolated
+from xval.harness.reference_dissipation import SETTING, reference_dissipation, reference_friction, reference_rhs
 from xval.harness.results import RunResult, Trajectory
 from xval.harness.scenarios import Scenario
 from xval.symbolic.errors import XvalError
@@ -178,23 +179,20 @@ def run_reference(
     rtol: float = REF_RTOL,
     atol: float = REF_ATOL,
     name: str = "reference",
+    dissipated_work: bool = True,
 ) -> RunResult:
     """The symbolic model integrated by adaptive Dormand–Prince (DOPRI5).
 
     Coulomb friction ``Fs sign(qd)`` is integrated regularised, ``Fs tanh(qd / COULOMB_EPS)``
     (:data:`xval.harness.defaults.COULOMB_EPS`): the exact law is discontinuous at ``qd = 0``.
+    ``dissipated_work``: integrate the friction's work W_d beside the run into ``trajectory.dissipated``
+    (:mod:`xval.harness.reference_dissipation`; None without friction or after a timeout).
     """
     from scipy.integrate import ode
 
     n = model.n
     held = np.zeros(n)
-    fs = coulomb_per_joint(model)
-    if fs.any():  # integrate Fs tanh(qd/eps) instead of the model's Fs sign(qd) (harness.defaults.COULOMB_EPS)
-        def f(y: np.ndarray, u: np.ndarray) -> np.ndarray:
-            qd = y[n:]
-            return model.state_derivative(y, u + fs * (np.sign(qd) - np.tanh(qd / COULOMB_EPS)))
-    else:
-        f = model.state_derivative
+    f = reference_rhs(model, reference_friction(model))   # Fs tanh(qd / COULOMB_EPS) in place of the model's Fs sign(qd)
     # SciPy's DOPRI5 swallows an exception raised in the right-hand side and
     # keeps calling it until nsteps is spent; a Ctrl-C would hang the run for
     # minutes.  The exception is kept, the solver is stopped through solout,
@@ -240,7 +238,15 @@ def run_reference(
         },
         "backend": model.backend,
     }
-    return RunResult(name, scenario.name, status, reason, finish_trajectory(model, traj), wall, evals[0], info, t_div)
+    traj = finish_trajectory(model, traj)
+    # W_d integrated beside this integration (same f, held u, tolerances; None without friction);
+    # not after a timeout, whose budget it would double
+    timed_out = status == "failed" and reason.startswith("timeout")
+    diss = reference_dissipation(model, traj, cfg.dt, rtol=rtol, atol=atol) if dissipated_work and not timed_out else None
+    if diss is not None:
+        traj.dissipated = diss.work
+        info["settings"]["dissipated_work"] = SETTING
+    return RunResult(name, scenario.name, status, reason, traj, wall, evals[0], info, t_div)
 
 
 def coulomb_per_joint(model: CompiledModel) -> np.ndarray:

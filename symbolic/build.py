@@ -13,9 +13,11 @@ import sympy as sp
 
 from xval.symbolic import __version__
 from xval.symbolic.base_parameters import BaseParameterSet, derive_base_parameters
-from xval.symbolic.codegen import COLD_LEVEL, HOT, HOT_LEVEL, FunctionSpec, build_functions, deferred_names, generate_c, save_function
+from xval.symbolic.codegen import (COLD_LEVEL, HOT, HOT_LEVEL, VECTOR_LEVEL, FunctionSpec, build_functions, deferred_names, generate_c,
+                                   save_function)
+from xval.symbolic.vector_kernel import ISAS, VectorPlan, plan
 from xval.symbolic.extension import module_name
-from xval.symbolic.compiler import COMMON_FLAGS, compile_units, find_compiler
+from xval.symbolic.compiler import COMMON_FLAGS, compile_units, cpu_flags, find_compiler, has_libmvec
 from xval.symbolic.description import RobotDescription, load_description
 from xval.symbolic.sx_dynamics import build_sx_model
 
@@ -76,14 +78,17 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
     cc = find_compiler() if compiler is True else (compiler or None)
     fallback_reason = "no C compiler found" if cc is None else ""
     entry_points, entry_problem, unit_seconds, library_name = "", "", {}, ""
+    vector_meta: dict[str, Any] = {}
     if cc:
         t = time.perf_counter()
         now = [i for i, f in enumerate(functions) if f.name() not in deferred]
-        units = generate_c([functions[i] for i in now], [specs[i] for i in now], folder, identity=desc.digest)
+        vplan = vector_plan([functions[i] for i in now], cc)
+        units = generate_c([functions[i] for i in now], [specs[i] for i in now], folder, identity=desc.digest, vplan=vplan)
         timings["c_generation"] = time.perf_counter() - t
         t = time.perf_counter()
         try:
-            library, entry_problem, unit_seconds = compile_units(units, cc)
+            library, entry_problem, unit_seconds, left_out = compile_units(units, cc)
+            vector_meta = _vector_meta(vplan, left_out)
             library_name = library.name
             backend = "c"
             entry_points = "ctypes" if entry_problem else "cpython"
@@ -112,7 +117,10 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
         "entry_points": entry_points,
         "entry_point_problem": entry_problem,
         "compiler": cc or "",
-        "compile_flags": {"hot": [HOT_LEVEL, *COMMON_FLAGS], "cold": [COLD_LEVEL, *COMMON_FLAGS], "hot_functions": list(HOT)},
+        "compile_flags": {"hot": [HOT_LEVEL, *COMMON_FLAGS], "cold": [COLD_LEVEL, *COMMON_FLAGS], "hot_functions": list(HOT),
+                          "vector": [VECTOR_LEVEL, *COMMON_FLAGS, *ISAS[vector_meta.get("isa", "avx2")][1]]},
+        # batches through SIMD kernels (symbolic/vector_kernel.py); "used" is filled in at load time
+        "vector_kernels": vector_meta,
         # A and B are built on first use, never compiled (CompiledModel.linearization)
         "linearization": "casadi, built on first use",
         # compiled into a second library on first use (CompiledModel._deferred, build_deferred)
@@ -150,6 +158,30 @@ def build_entry(path: Path, folder: Path, *, compiler: str | None | bool = True)
     return meta
 
 
+def vector_plan(functions: list[Any], cc: str) -> VectorPlan:
+    """The vector kernels to build for ``functions`` with ``cc``.
+
+    For the widest instruction set of this CPU (8 lanes with AVX-512: the
+    7-joint arm's mass matrix takes 52 ns a state against 86 with AVX2's 4,
+    fast trigonometry); none off x86-64 or without AVX2; fast trigonometry if
+    libmvec links.  The entry points check the CPU again when they load (a
+    cache read on another machine).
+    """
+    flags = cpu_flags()
+    isa = "avx512f" if "avx512f" in flags else "avx2"
+    ok = platform.machine().lower() in ("x86_64", "amd64") and (isa in flags or not flags)
+    return plan(functions, fast=ok and has_libmvec(cc), enabled=ok, isa=isa)
+
+
+def _vector_meta(vplan: VectorPlan, left_out: dict[str, str]) -> dict[str, Any]:
+    """``meta["vector_kernels"]``: the plan, or why its unit is not in the library."""
+    out = vplan.as_meta()
+    if left_out.get("vector.c"):
+        out["skipped"].update({n: f"vector.c did not compile: {left_out['vector.c']}" for n in out["functions"]})
+        out["functions"], out["fast"] = [], False
+    return out
+
+
 def build_deferred(source: Path, names: tuple[str, ...], folder: Path, *, identity: str, compiler: str) -> dict[str, Any]:
     """Compile the functions ``names`` of the cache entry ``source`` into a second library in ``folder``.
 
@@ -181,10 +213,12 @@ def build_deferred(source: Path, names: tuple[str, ...], folder: Path, *, identi
         args = [a if nm == "a" else np.linspace(0.3, 1.1, size) for nm, size, _ in spec.inputs]
         probe[f.name()] = {"inputs": [x.tolist() for x in args], "output": np.asarray(f(*args), dtype=float).ravel(order="F").tolist()}
     t1 = time.perf_counter()
-    units = generate_c(functions, specs, folder, identity=identity, part="deferred")
+    vplan = vector_plan(functions, compiler)
+    units = generate_c(functions, specs, folder, identity=identity, part="deferred", vplan=vplan)
     t2 = time.perf_counter()
-    library, problem, seconds = compile_units(units, compiler)
+    library, problem, seconds, left_out = compile_units(units, compiler)
     out = {
+        "vector_kernels": _vector_meta(vplan, left_out),
         "functions": list(names),
         "library": library.name,
         "module": module_name(identity, "deferred"),

@@ -18,11 +18,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 
 from xval.symbolic.description import RobotDescription
 from xval.symbolic.sx_dynamics import SXModel
+
+if TYPE_CHECKING:
+    from xval.symbolic.vector_kernel import VectorPlan
 
 
 @dataclass(frozen=True)
@@ -173,6 +177,8 @@ DEFER_ABOVE = 30_000
 #: ``-O1`` and compiles in half its time on large functions (see :mod:`xval.symbolic.compiler`).
 HOT_LEVEL = "-Og"
 COLD_LEVEL = "-O0"
+#: Optimization of the vector kernels (:mod:`xval.symbolic.vector_kernel`).
+VECTOR_LEVEL = "-Og"
 
 
 @dataclass(frozen=True)
@@ -187,11 +193,20 @@ class Unit:
         Optimization flag (:data:`HOT_LEVEL`, :data:`COLD_LEVEL` or ``-O1`` for the entry points).
     python : bool
         True for the CPython entry points (needs ``Python.h`` and numpy's headers).
+    flags : tuple of str
+        Further compiler flags (the vector kernels' instruction set).
+    optional : bool
+        The library is linked without it if it does not compile (the vector kernels).
+    libs : tuple of str
+        Libraries it needs at link time (``-lmvec``).
     """
 
     path: Path
     level: str
     python: bool = False
+    flags: tuple[str, ...] = ()
+    optional: bool = False
+    libs: tuple[str, ...] = ()
 
 
 def _casadi_unit(functions: list[ca.Function], prefix: str) -> str:
@@ -299,7 +314,8 @@ def work_sizes(functions: list[ca.Function]) -> dict[str, tuple[int, int, int, i
     return {f.name(): _work(f, by_name) for f in functions}
 
 
-def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: Path, identity: str = "", part: str = "") -> list[Unit]:
+def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: Path, identity: str = "", part: str = "",
+               vplan: "VectorPlan | None" = None) -> list[Unit]:
     """Write the C sources of a cache entry into ``folder`` and say how to compile each.
 
     ``hot_<k>.c`` and ``cold.c`` hold CasADi's code (``CodeGenerator.dump()``,
@@ -309,6 +325,10 @@ def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: 
     (:mod:`xval.symbolic.extension`), which carry ``identity`` (the description's
     digest) as the module's ``IDENTITY``, checked when the module is loaded,
     and ``part`` in its module name (:func:`xval.symbolic.extension.module_name`).
+    With ``vplan``, ``vector.c`` holds the vector kernels of its functions
+    and ``scalar.c`` their one-state kernels with ``sincos``
+    (:mod:`xval.symbolic.vector_kernel`), optional units: the entry points
+    fall back to CasADi's kernels if they do not compile.
 
     Raises
     ------
@@ -327,14 +347,24 @@ def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: 
     if cold:
         units.append(("cold.c", _casadi_unit(cold, "xvc"), COLD_LEVEL, False))
     units.append(("model.c", _wrapper_source(functions, specs, identity), "-O1", False))
-    units.append(("entry.c", extension_source(specs, work_sizes(functions), identity, part), "-O1", True))
+    units.append(("entry.c", extension_source(specs, work_sizes(functions), identity, part, vplan), "-O1", True))
     out = []
     for name, text, level, python in units:
         path = folder / name
         with open(path, "w") as fh:
             fh.write(text)
         out.append(Unit(path, level, python))
-    return out
+    if vplan is not None and vplan.functions:
+        from xval.symbolic.vector_kernel import ISAS, scalar_unit, vector_unit
+
+        batched = {s.name: tuple(i[2] for i in s.inputs) for s in specs}
+        for name, text in (("vector.c", vector_unit(functions, batched, vplan)), ("scalar.c", scalar_unit(functions, batched, vplan))):
+            with open(folder / name, "w") as fh:
+                fh.write(text)
+        out.append(Unit(folder / "vector.c", VECTOR_LEVEL, False, ISAS[vplan.isa][1], True, ("-lmvec",) if vplan.fast else ()))
+        out.append(Unit(folder / "scalar.c", VECTOR_LEVEL, False, (), True))
+    # the largest sources first: the compilers running at once finish closer together
+    return sorted(out, key=lambda u: -u.path.stat().st_size)
 
 
 def save_function(f: ca.Function, folder: Path) -> Path:

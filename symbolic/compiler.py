@@ -36,6 +36,11 @@ machine; the PUMA 560 for run time):
   points, two at a time) the units compile in parallel on two cores.
 * ``-ffp-contract=off``: no fused multiply-add contraction, so that the
   compiled code rounds exactly like CasADi's own evaluator (the fallback).
+* the vector kernels (:mod:`xval.symbolic.vector_kernel`, ``vector.c``) are
+  compiled for their instruction set (``-mavx2``), called only where the CPU
+  has it, and linked with ``-lmvec`` when the fast trigonometry is in; if
+  they do not compile the library is linked without them (weak symbols: the
+  scalar loop).
 * ``-fvisibility=hidden``: only the flat entry points and the module's
   ``PyInit`` are exported; CasADi's function names (``M``, ``F``, ``fd``)
   can never clash with another library's.
@@ -75,10 +80,32 @@ def python_includes() -> list[str]:
 
 def _command(cc: str, unit: "Unit", obj: Path) -> list[str]:
     extra = python_includes() if unit.python else []
-    return [cc, unit.level, *COMMON_FLAGS, *extra, "-c", "-o", str(obj), str(unit.path)]
+    return [cc, unit.level, *COMMON_FLAGS, *unit.flags, *extra, "-c", "-o", str(obj), str(unit.path)]
 
 
-def compile_units(units: list["Unit"], cc: str, jobs: int | None = None) -> tuple[Path, str, dict[str, float]]:
+def cpu_flags() -> set[str]:
+    """The instruction-set flags of this CPU (``/proc/cpuinfo``; empty where it cannot be read)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def has_libmvec(cc: str) -> bool:
+    """Whether ``cc`` links glibc's vector math library (``-lmvec``): it knows where ``libmvec.so`` is."""
+    try:
+        proc = subprocess.run([cc, "-print-file-name=libmvec.so"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    found = proc.stdout.strip()
+    return proc.returncode == 0 and os.path.isabs(found) and os.path.exists(found)
+
+
+def compile_units(units: list["Unit"], cc: str, jobs: int | None = None) -> tuple[Path, str, dict[str, float], dict[str, str]]:
     """Compile ``units`` and link ``model.so`` next to them.
 
     Returns
@@ -89,6 +116,9 @@ def compile_units(units: list["Unit"], cc: str, jobs: int | None = None) -> tupl
         Why the CPython entry points are missing (``""`` if they are in).
     seconds : dict
         Wall time per unit and for the link, s.
+    left_out : dict
+        Optional units (the vector kernels) that did not compile and are not
+        in the library: file name -> the compiler's first error.
 
     Raises
     ------
@@ -132,13 +162,17 @@ def compile_units(units: list["Unit"], cc: str, jobs: int | None = None) -> tupl
             err = (folder / f".{u.path.stem}.log").read_text(errors="replace")
             failed[u] = f"{' '.join(cmd)} failed:\n{err[-2000:]}"
     _cleanup(logs)
-    hard = [msg for u, msg in failed.items() if not u.python]
+    hard = [msg for u, msg in failed.items() if not (u.python or u.optional)]
     if hard:
         _cleanup(objs.values())
         raise RuntimeError(hard[0])
     python_problem = next((_first_error(msg) for u, msg in failed.items() if u.python), "")
+    # left out of the library: the entry points fall back to the scalar loop
+    left_out = {u.path.name: _first_error(msg) for u, msg in failed.items() if u.optional}
     partial = folder / ".model.so.partial"  # renamed into place only when complete
-    link = [cc, "-shared", "-o", str(partial), *(str(objs[u]) for u in units if u not in failed), "-lm"]
+    linked = [u for u in units if u not in failed]
+    libs = [lib for u in linked for lib in u.libs]
+    link = [cc, "-shared", "-o", str(partial), *(str(objs[u]) for u in linked), *dict.fromkeys(libs), "-lm"]
     t0 = time.perf_counter()
     proc = subprocess.run(link, capture_output=True, text=True, cwd=folder)
     seconds["link"] = time.perf_counter() - t0
@@ -152,7 +186,7 @@ def compile_units(units: list["Unit"], cc: str, jobs: int | None = None) -> tupl
     # rebuilt or replaced cache entry would otherwise be served the old one).
     out = folder / f"model-{hashlib.sha256(partial.read_bytes()).hexdigest()[:16]}.so"
     os.replace(partial, out)
-    return out, python_problem, seconds
+    return out, python_problem, seconds, left_out
 
 
 def _first_error(message: str) -> str:

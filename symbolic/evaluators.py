@@ -182,6 +182,8 @@ class WithDeferred:
     def __init__(self, core: Any, compiled: list[str], names: tuple[str, ...], load: Callable[[], Any]) -> None:
         for name in compiled:
             setattr(self, name, getattr(core, name))
+            if hasattr(core, name + "_fast"):  # a batch with libmvec's sin/cos (symbolic/vector_kernel.py)
+                setattr(self, name + "_fast", getattr(core, name + "_fast"))
         self._names = names
         self._load = load
 
@@ -221,7 +223,10 @@ def deferred_evaluator(folder: Path, info: dict[str, Any], specs: dict[str, dict
             if getattr(ev, "IDENTITY", None) == identity and answers_probe(ev, info["probe"], specs):
                 return ev, ""
             return None, f"the compiled library {library} answers for another model"
-    ev = ctypes_evaluator(library, {n: specs[n] for n in info["functions"]})
+    try:
+        ev = ctypes_evaluator(library, {n: specs[n] for n in info["functions"]})
+    except (OSError, AttributeError) as exc:  # not a loadable library (damaged after its manifest was written)
+        return None, f"the compiled library {library} did not load: {exc}"
     if library_identity(library) == identity and answers_probe(ev, info["probe"], specs):
         return ev, ""
     return None, f"the compiled library {library} answers for another model"

@@ -24,15 +24,16 @@ from typing import Any
 import numpy as np
 
 from xval.symbolic import __version__
+from xval.symbolic.batch_methods import BatchMethods
 from xval.symbolic.cache import CacheEntry, cache_root, key_material, key_of, lookup, store
 
 ROBOTS = Path(__file__).resolve().parent / "robots"
 DEFAULT_ROBOT = ROBOTS / "scara_pendulum.toml"
-CODEGEN_VERSION = "7"  # 2: SX-native derivation, CPython entry points, inverse dynamics; 3: content-named library; 4: load-time fingerprint; 5: one module name per model; 6: library identity for ctypes; 7: A and B no longer compiled (built on first use)
+CODEGEN_VERSION = "8"  # 2: SX-native derivation, CPython entry points, inverse dynamics; 3: content-named library; 4: load-time fingerprint; 5: one module name per model; 6: library identity for ctypes; 7: A and B no longer compiled (built on first use); 8: vector kernels (vector.c)
 
 
 @dataclass
-class CompiledModel:
+class CompiledModel(BatchMethods):
     """Numeric model of one robot, evaluated through generated code.
 
     Every evaluation method takes an optional ``out``: a writeable
@@ -64,7 +65,9 @@ class CompiledModel:
         ``meta["entry_points"]`` says how compiled code is called
         (``"cpython"``: the entry's extension module; ``"ctypes"``: its flat
         entry points, when the extension is unavailable, with the reason in
-        ``meta["entry_point_problem"]``).
+        ``meta["entry_point_problem"]``); ``meta["vector_kernels"]`` which
+        batches go through SIMD kernels (the batch methods:
+        :mod:`xval.symbolic.batch_methods`).
     """
 
     name: str
@@ -139,37 +142,6 @@ class CompiledModel:
     def phi_e(self, q: np.ndarray, qd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Energy regressor, ``phi_e @ a = H - potential_offset``; shape (n_base,)."""
         return self._ev.phi_e(q, qd, out)
-
-    # ------------------------------------------------------------ batches (K states, one call)
-    def forward_dynamics_many(self, Q: np.ndarray, QD: np.ndarray, TAU: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
-        """Joint accelerations at many states, shape (K, n)."""
-        return self._ev.fd(_rows(Q), _rows(QD), _rows(TAU), self.a if a is None else a, out)
-
-    def inverse_dynamics_many(self, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
-        """Joint torques at many states, shape (K, n)."""
-        return self._ev.id(_rows(Q), _rows(QD), _rows(QDD), self.a if a is None else a, out)
-
-    def energies(self, Q: np.ndarray, QD: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
-        """``[T, U, H]`` at many states, shape (K, 3)."""
-        e = self._ev.energy(_rows(Q), _rows(QD), self.a if a is None else a)
-        e[:, 1:] += self.potential_offset
-        return e
-
-    def mass_matrices(self, Q: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
-        """``M`` at many configurations, shape (K, n, n)."""
-        return self._ev.M(_rows(Q), self.a if a is None else a, out)
-
-    def biases(self, Q: np.ndarray, QD: np.ndarray, a: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
-        """``F`` at many states, shape (K, n)."""
-        return self._ev.F(_rows(Q), _rows(QD), self.a if a is None else a, out)
-
-    def phi_d_many(self, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Dynamic regressor at many states, shape (K, n, n_base)."""
-        return self._ev.phi_d(_rows(Q), _rows(QD), _rows(QDD), out)
-
-    def phi_e_many(self, Q: np.ndarray, QD: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Energy regressor at many states, shape (K, n_base)."""
-        return self._ev.phi_e(_rows(Q), _rows(QD), out)
 
     # ------------------------------------------------------------ linearization
     def linearization(self, a: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -263,11 +235,6 @@ class CompiledModel:
         return out
 
 
-def _rows(X: Any) -> Any:
-    """A batch argument: a 1-D array is one state of a batch of one (the batch methods always return a batch)."""
-    return X[None, :] if isinstance(X, np.ndarray) and X.ndim == 1 else X
-
-
 def _evaluator(meta: dict[str, Any], folder: Path, specs: dict[str, dict[str, Any]], casadi_fn: Any) -> tuple[Any, float]:
     """The evaluator of an entry (see :mod:`xval.symbolic.evaluators`) and the time to load it, s."""
     from xval.symbolic import evaluators
@@ -283,13 +250,20 @@ def _evaluator(meta: dict[str, Any], folder: Path, specs: dict[str, dict[str, An
             meta["entry_point_problem"] = f"the extension module did not load: {exc}"
         else:
             if getattr(ev, "IDENTITY", None) == meta["description_digest"] and _answers_as_built(ev, meta):
+                # what this CPU runs: the vector kernels only where it has their instruction set
+                meta.setdefault("vector_kernels", {}).update(used=getattr(ev, "VECTOR_ISA", ""), used_functions=list(getattr(ev, "VECTOR_FUNCTIONS", ())))
                 return ev, time.perf_counter() - t0
             # the library answers for another description: never call it; CasADi's
             # evaluator of the entry's own serialized functions is slower but right
             meta["backend"], meta["entry_points"] = "casadi", ""
             meta["fallback_reason"] = f"the compiled library {folder / meta['library']} answers for another model (IDENTITY {getattr(ev, 'IDENTITY', None)!r})"
             return evaluators.casadi_evaluator(casadi_fn, specs), time.perf_counter() - t0
-    ev = evaluators.ctypes_evaluator(folder / meta["library"], specs)
+    try:
+        ev = evaluators.ctypes_evaluator(folder / meta["library"], specs)
+    except (OSError, AttributeError) as exc:  # not a loadable library (damaged after its manifest was written)
+        meta["backend"], meta["entry_points"] = "casadi", ""
+        meta["fallback_reason"] = f"the compiled library {folder / meta['library']} did not load: {exc}"
+        return evaluators.casadi_evaluator(casadi_fn, specs), time.perf_counter() - t0
     if evaluators.library_identity(folder / meta["library"]) == meta["description_digest"] and _answers_as_built(ev, meta):
         return ev, time.perf_counter() - t0
     meta["backend"], meta["entry_points"] = "casadi", ""

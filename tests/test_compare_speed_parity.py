@@ -20,7 +20,8 @@ from engine_helpers import require_engine
 from xval.harness.compare import CompareOptions, run_compare
 from xval.harness.engines.registry import ENGINE_NAMES
 from xval.harness.isolation import isolation_enabled
-from xval.harness.mcap_write import PendingMcap, write_scenario_mcap
+from xval.harness.mcap_pending import PendingMcap
+from xval.harness.mcap_write import write_scenario_mcap
 from xval.harness.report import render
 from xval.harness.report_codec import encode
 from xval.harness.report_schema import Report

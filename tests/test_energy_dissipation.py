@@ -168,3 +168,131 @@ def test_sign_law_and_regularised_law_differ_only_near_rest():
     q_c = COULOMB_EPS * t
     c = dissipated_work(t, q_c[:, None], qd_c[:, None], reg)
     assert np.sum(c) == pytest.approx(FS * COULOMB_EPS * math.tanh(1.0) * t[-1], rel=1e-9)
+
+
+# --------------------------------------------------------------------------- W_d integrated beside the reference
+
+
+def _independent_interval_work(traj: Trajectory, dt: float) -> np.ndarray:
+    """Per interval, from each reference sample: the test's own ODE (DOP853, 1e-13) with W_d as a state, J."""
+    def f(t, y):
+        q, qd, _ = y
+        fric = FV * qd + FS * math.tanh(qd / COULOMB_EPS) + FO
+        return [qd, (-M * G * C * math.cos(q) - fric) / J, qd * fric]
+
+    return np.array([solve_ivp(f, (0.0, dt), [*traj.x[k], 0.0], method="DOP853", rtol=1e-13, atol=1e-16).y[2, -1]
+                     for k in range(len(traj.t) - 1)])
+
+
+@pytest.fixture(scope="module")
+def passive_pendulum(pendulum):
+    from xval.harness.reference_dissipation import reference_dissipation
+    from xval.harness.simulate import REF_ATOL, REF_RTOL
+
+    dt = 0.01
+    traj = _passive_run(pendulum, 1.0, 2.0, dt)
+    return traj, dt, reference_dissipation(pendulum, traj, dt, rtol=REF_RTOL, atol=REF_ATOL)
+
+
+def test_integrated_dissipated_work_matches_an_independent_ode_on_every_interval(passive_pendulum):
+    from xval.harness.metrics_dissipation import coulomb_reversals
+
+    traj, dt, d = passive_pendulum
+    W_ind = _independent_interval_work(traj, dt)
+    fr = JointFriction(np.array([FV]), np.array([FS]), np.array([FO]), COULOMB_EPS)
+    rev = coulomb_reversals(traj.qd, fr)
+    assert rev.sum() >= 2 and W_ind.max() > 0.01            # it swings: qd changes sign, friction takes out work
+    assert d.work[0] == 0.0 and d.work.shape == traj.t.shape
+    # measured 1e-15 J; the samples' cubic misses by 9.5e-8 J across a reversal (5e-10 J elsewhere)
+    assert np.max(np.abs(d.work[1:] - W_ind)) < 1e-12
+    assert np.max(np.abs(dissipated_work(traj.t, traj.q, traj.qd, fr) - W_ind)[rev]) > 1e-9
+    # the same right-hand side as the reference: each re-integrated interval ends on the next sample (measured 2.8e-13)
+    assert d.state_gap < 1e-10
+
+
+def test_a_different_coulomb_law_shows_as_a_state_gap(pendulum, passive_pendulum):
+    """Integrated with the exact sign law instead of the reference's tanh, the intervals miss the samples (2.2e-5)."""
+    from xval.harness.reference_dissipation import reference_dissipation
+    from xval.harness.simulate import REF_ATOL, REF_RTOL
+
+    traj, dt, _ = passive_pendulum
+    d = reference_dissipation(pendulum, traj, dt, rtol=REF_RTOL, atol=REF_ATOL, friction=JointFriction.of_model(pendulum))
+    assert d.state_gap > 1e-7
+
+
+def test_with_the_integrated_work_every_interval_closes_reversals_included(passive_pendulum):
+    import dataclasses
+
+    traj, dt, d = passive_pendulum
+    fr = JointFriction(np.array([FV]), np.array([FS]), np.array([FO]), COULOMB_EPS)
+    on_samples = energy_series(traj if traj.dissipated is None else dataclasses.replace(traj, dissipated=None), fr)
+    integrated = energy_series(dataclasses.replace(traj, dissipated=d.work), fr)
+    assert np.max(np.abs(integrated.residual)) < 1e-12           # measured 6e-14 J (H ~ 2.5 J)
+    assert np.max(np.abs(on_samples.residual)) > 1e-8            # 9.5e-8 J at a reversal
+    # passive: everything lost went into friction, a known answer from H alone
+    assert integrated.dissipated_total[-1] == pytest.approx(traj.H[0] - traj.H[-1], rel=1e-11)
+    # friction=None still means no dissipation, whatever the trajectory carries
+    assert not np.any(energy_series(dataclasses.replace(traj, dissipated=d.work)).dissipated)
+
+
+def test_a_model_without_friction_integrates_nothing(tmp_path):
+    from xval.harness.reference_dissipation import reference_dissipation, reference_rhs, reference_friction
+    from xval.harness.simulate import REF_ATOL, REF_RTOL
+
+    text = PENDULUM.replace(f"viscous = {FV}", "viscous = 0.0").replace(f"coulomb = {FS}\n", "coulomb = 0.0\n")
+    text = text.replace(f"coulomb_offset = {FO}", "coulomb_offset = 0.0").replace('"friction_pendulum"', '"bare_pendulum"')
+    path = tmp_path / "bare_pendulum.toml"
+    path.write_text(text)
+    model = load_model(path)
+    assert not reference_friction(model).any
+    assert reference_rhs(model, reference_friction(model)) == model.state_derivative
+    traj = _passive_run(model, 1.0, 0.2, 0.01)
+    assert reference_dissipation(model, traj, 0.01, rtol=REF_RTOL, atol=REF_ATOL) is None
+    assert traj.dissipated is None
+
+
+def test_a_non_finite_sample_spoils_only_its_intervals(pendulum, passive_pendulum):
+    import dataclasses
+
+    from xval.harness.reference_dissipation import reference_dissipation
+    from xval.harness.simulate import REF_ATOL, REF_RTOL
+
+    traj, dt, d = passive_pendulum
+    x = traj.x.copy()
+    x[50] = np.nan
+    w = reference_dissipation(pendulum, dataclasses.replace(traj, x=x), dt, rtol=REF_RTOL, atol=REF_ATOL).work
+    bad = np.isnan(w)
+    assert list(np.nonzero(bad)[0]) == [50, 51]
+    assert np.array_equal(w[~bad], d.work[~bad])   # every interval restarts from its own sample
+
+
+def test_an_interrupt_in_the_right_hand_side_is_raised_not_swallowed(pendulum, passive_pendulum):
+    from xval.harness.reference_dissipation import reference_dissipation
+    from xval.harness.simulate import REF_ATOL, REF_RTOL
+
+    class Interrupted:
+        n = pendulum.n
+        calls = 0
+
+        def state_derivative(self, x, tau):
+            self.calls += 1
+            if self.calls > 100:
+                raise KeyboardInterrupt
+            return pendulum.state_derivative(x, tau)
+
+    traj, dt, _ = passive_pendulum
+    model = Interrupted()
+    with pytest.raises(KeyboardInterrupt):
+        reference_dissipation(model, traj, dt, rtol=REF_RTOL, atol=REF_ATOL, friction=JointFriction.of_model(pendulum, COULOMB_EPS))
+    assert model.calls <= 101   # stopped at once, not called on until DOPRI5's step budget is spent
+
+
+@pytest.mark.parametrize("kinds", [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (1, 0, 1), (0, 1, 1), (1, 1, 1)])
+def test_friction_power_is_the_rate_times_the_friction_force(kinds):
+    rng = np.random.default_rng(3)
+    fv, fs, fo = (k * rng.uniform(0.01, 0.1, 3) for k in kinds)
+    for eps in (None, COULOMB_EPS):
+        power = JointFriction(fv, fs, fo, eps).power_fn()
+        for qd in (rng.normal(size=3), np.array([2e-4, -5e-4, 0.0])):
+            law = np.sign(qd) if eps is None else np.tanh(qd / eps)
+            assert power(qd) == pytest.approx(float(np.sum(qd * (fv * qd + fs * law + fo))), rel=1e-14, abs=1e-18)

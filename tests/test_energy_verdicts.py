@@ -5,10 +5,13 @@ symbolic/robots/scara_pendulum.toml in tmp_path).  Its passive scenario has no i
 balance is ``dH + W_d = 0``: without the dissipated work the residual is the friction's power
 times the control period (~1e-3 J), with it the reference's error (< 1e-9 J away from the
 Coulomb reversals, where the samples' interpolant misses the kink of q; those are reported apart).
+With W_d integrated beside the reference (harness.reference_dissipation) every interval closes,
+reversals included (< 1e-12 J).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -66,13 +69,13 @@ def test_passive_energy_verdict_passes_with_the_dissipated_work_and_fails_withou
     from xval.harness.report_schema import ScenarioMetrics
 
     model, run = coulomb_run
-    tr = run.trajectory
+    tr = dataclasses.replace(run.trajectory, dissipated=None)   # W_d from the samples (as before it was integrated)
     friction = run_friction(model, run)
     assert friction.coulomb_eps is not None            # the reference integrates the regularised law
     assert list(friction.viscous[:2]) == [0.05, 0.03] and list(friction.coulomb[:2]) == [0.08, 0.05]
     with_wd, without = energy_figures(tr, friction), energy_figures(tr, None)
     tol = TOLERANCES.reference_balance_residual_J
-    # measured: 8.2e-10 J with W_d (4.3e-7 J across the 12 reversal intervals), 1.3e-3 J without
+    # measured: 8.2e-10 J with W_d from the samples (4.3e-7 J across the 12 reversal intervals), 1.3e-3 J without
     assert with_wd.balance_residual_max_J <= tol, with_wd
     assert without.balance_residual_max_J > 1e5 * tol, without
     # no input: all the energy lost is the dissipated work (H0 - H_end), a known answer from H alone
@@ -86,6 +89,32 @@ def test_passive_energy_verdict_passes_with_the_dissipated_work_and_fails_withou
     assert v.agrees and "W_d" in v.summary and "Coulomb reversals" in v.summary, v.summary
     v = _reference_verdict(m_without)
     assert not v.agrees and "energy balance residual" in v.summary, v.summary
+
+
+def test_integrated_dissipated_work_closes_every_interval_reversals_included(coulomb_run):
+    """W_d integrated beside the reference (harness.reference_dissipation): the Coulomb reversals close too."""
+    from xval.harness.compare import TOLERANCES, energy_figures, run_friction
+    from xval.harness.metrics import energy_series
+    from xval.harness.metrics_dissipation import coulomb_reversals
+    from xval.harness.reference_dissipation import reference_dissipation
+    from xval.harness.report_schema import ScenarioMetrics
+    from xval.harness.simulate import REF_ATOL, REF_RTOL
+
+    model, run = coulomb_run
+    dt = float(run.trajectory.t[1] - run.trajectory.t[0])
+    d = reference_dissipation(model, run.trajectory, dt, rtol=REF_RTOL, atol=REF_ATOL)
+    assert d.state_gap < 1e-10                          # beside the reference's own integration (measured 8e-14)
+    tr = dataclasses.replace(run.trajectory, dissipated=d.work)
+    friction = run_friction(model, run)
+    assert coulomb_reversals(tr.qd, friction).sum() > 0
+    r = energy_series(tr, friction).residual[1:]
+    tol = TOLERANCES.reference_balance_residual_J
+    # measured 2.6e-15 J on every interval; from the samples 8.2e-10 J, 4.3e-7 J across a reversal
+    assert np.max(np.abs(r)) <= 1e-3 * tol
+    eb = energy_figures(tr, friction)
+    assert eb.balance_residual_max_J <= 1e-3 * tol and (eb.coulomb_reversal_residual_max_J or 0.0) <= 1e-3 * tol
+    assert eb.dissipated_total_J == pytest.approx(float(tr.H[0] - tr.H[-1]), rel=1e-10)   # measured 1e-12
+    assert _reference_verdict(ScenarioMetrics(energy=eb)).agrees
 
 
 def test_viscous_only_the_whole_balance_closes(tmp_path):

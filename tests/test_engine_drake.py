@@ -27,9 +27,10 @@ except ImportError as exc:  # pragma: no cover - depends on the machine
         raise
     pytest.skip(f"drake is not installed ({exc}); pip install drake", allow_module_level=True)
 
-from xval.harness.check import states
+from xval.harness.check_reference import states
 from xval.harness.engines.base import Engine
-from xval.harness.engines.drake import FIXED_STEP, INTEGRATORS, RK3_ACCURACY, DrakeEngine
+from xval.harness.engines.drake import DrakeEngine
+from xval.harness.engines.drake_integrators import FIXED_STEP, INTEGRATORS, RK3_ACCURACY
 from xval.harness.bundle import load_bundle
 from xval.harness.scenarios import Scenario
 from xval.harness.lockstep import run_lockstep

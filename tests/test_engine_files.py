@@ -299,7 +299,7 @@ def test_check_compares_read_back_in_xval_frames(engine: str) -> None:
     require_engine("pinocchio")
     import dataclasses
 
-    from xval.harness.check import _check_engine_here
+    from xval.harness.check_engine import check_engine_here as _check_engine_here
     from xval.harness.jsonable import to_jsonable
 
     desc = tree_description()
@@ -325,7 +325,7 @@ def test_tree_matches_the_symbolic_model(engine: str) -> None:
     require_engine(engine)
     from test_floating_base import read_description, symbolic_terms
 
-    from xval.harness.check import in_xval_frame
+    from xval.harness.check_verdict import in_xval_frame
 
     desc = read_description(TREE, False)
     tol = DYNAMICS_TOL.get(engine, 1e-12)

@@ -195,17 +195,20 @@ def test_disk_full_without_a_previous_run(warm, tmp_path, capsys, monkeypatch):
     _assert_clean(out)
 
 
-#: Runs ``xval compare`` after arranging for the process to SIGINT itself at a
+#: Runs ``xval compare`` after arranging for the command to be sent SIGINT at a
 #: chosen point (a real signal, delivered by the kernel): deterministic phases.
+#: Inside an engine worker the signal goes to the command (the worker's parent),
+#: as a Ctrl-C at the terminal reaches it; workers leave interruption to it.
 DRIVER = r"""
 import os, signal, sys
+from xval.harness import isolation
 phase, n = sys.argv[1], int(sys.argv[2])
 calls = [0]
 
 def hit():
     calls[0] += 1
     if calls[0] == n:
-        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getppid() if isolation._worker["conn"] is not None else os.getpid(), signal.SIGINT)
 
 def wrap(owner, name):
     real = getattr(owner, name)
@@ -223,9 +226,10 @@ elif phase == "reference":
 elif phase == "writing":
     import xval.harness.compare
     wrap(xval.harness.compare, "write_text")
-elif phase == "mcap":
-    import xval.harness.mcap_log
+elif phase == "mcap":  # the first log written here, or waited for from its worker (an overlapped run)
+    import xval.harness.mcap_log, xval.harness.mcap_pending
     wrap(xval.harness.mcap_log, "write_scenario_mcap")
+    wrap(xval.harness.mcap_pending.PendingMcap, "result")
 from xval.harness.cli import main
 main(sys.argv[3:])
 """

@@ -298,7 +298,7 @@ def test_floating_engines_match_the_symbolic_model(engine: str) -> None:
             M, h = symbolic_terms(desc, q, qd)
             assert _rel(eng.mass_matrix(q), M) < 1e-10, engine
             assert _rel(eng.bias(q, qd), h) < 1e-10, engine
-        from xval.harness.check import in_xval_frame
+        from xval.harness.check_verdict import in_xval_frame
 
         got = eng.body_inertials()
         for i, link in enumerate(desc.links):

@@ -38,7 +38,7 @@ class BodyInertial(TypedDict):
     ``mass`` in kg, ``com`` (3,) in m, ``inertia`` (3, 3) in kg m^2 about the
     centre of mass in those axes: the sum of the engine bodies the link
     merged (``LinkSpec.merged``).  For a TOML description the frame is the
-    D-H frame; :func:`xval.harness.check.in_xval_frame` turns it into xval's
+    D-H frame; :func:`xval.harness.check_verdict.in_xval_frame` turns it into xval's
     frame with ``LinkSpec.frame_in_source``.
     """
 

@@ -1,23 +1,11 @@
 """Drake adapter (pydrake 1.51): ``MultibodyPlant`` from the URDF, stepped by Drake's ``Simulator``.
 
-Integrators (``integrator=``), each Drake's own:
+Integrators (``integrator=``), each Drake's own: ``"rk3"`` (default, Drake's
+default, error controlled), ``"rk2"``, ``"semi-explicit-euler"`` and
+``"implicit-euler"`` (fixed step), the ``Simulator``'s integrators on a
+continuous plant (what each is and how it is set:
+:mod:`xval.harness.engines.drake_integrators`), and
 
-* ``"rk3"`` (default, Drake's default): ``RungeKutta3Integrator``, error
-  controlled, on a continuous plant (``time_step = 0``).  No lock-step twin:
-  it is compared against the reference, with its target accuracy recorded.
-* ``"rk2"``: ``RungeKutta2Integrator``, fixed step ``h``: explicit
-  trapezoid (Heun), ``x1 = x0 + h/2 (f(x0) + f(x0 + h f(x0)))``
-  (Butcher tableau 0 | ; 1 | 1 ; 1/2 1/2 in runge_kutta2_integrator.h).
-* ``"semi-explicit-euler"``: ``SemiExplicitEulerIntegrator``, fixed step:
-  ``v += h vdot(q, v); q += h v`` (symplectic Euler, which this project calls
-  semi-implicit Euler).
-* ``"implicit-euler"``: ``ImplicitEulerIntegrator``, fixed step.  With its
-  default error estimation (``use_implicit_trapezoid_error_estimation`` off,
-  not settable from Python) Drake takes one backward-Euler step of ``h`` for
-  the error estimate and *propagates two backward-Euler steps of h/2*
-  (``AttemptStepPaired`` in implicit_euler_integrator.cc).  Its Newton
-  iteration stops at a tolerance set by the target accuracy, even in fixed-step
-  mode, so the accuracy is tightened (below).
 * ``"discrete"``: a discrete plant (``time_step = h``).  With no contact and no
   joint damping its SAP step (Drake's default solver, ``lagged`` contact
   approximation) is ``v1 = v0 + h M(q0)^-1 (tau - C(q0, v0) v0 + tau_g(q0))``,
@@ -33,9 +21,8 @@ Settings that differ from Drake's defaults are set in code and listed in
 ``info()["settings"]``: strict parsing (default: warn and load a substitute
 for an invalid inertia), the base welded to the world (default: a floating
 base), gravity from the description (default (0, 0, -9.81)), ``time_step``
-(``MultibodyPlantConfig`` default 0.001 s), the integrator, fixed-step mode,
-the maximum step size and the target accuracy (``SimulatorConfig`` defaults
-runge_kutta3, error control on, 0.1 s, 1e-4).
+(``MultibodyPlantConfig`` default 0.001 s), and the integrator's own
+(:func:`~xval.harness.engines.drake_integrators.integrator_settings`).
 
 Drive terms: a joint with armature gets a ``JointActuator`` (added in code,
 the URDF has no transmissions) with the description's rotor inertia and gear
@@ -62,14 +49,13 @@ from typing import Any
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointIndex
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import Simulator
 
 from xval.harness.engines import floating
 from xval.harness.engines.base import (
     ZERO_INERTIAL,
     BodyInertial,
     EngineBase,
-    Setting,
     as_vector,
     combine_inertials,
     is_virtual_link,
@@ -78,33 +64,12 @@ from xval.harness.engines.base import (
     source_joints,
     source_links,
 )
-from xval.harness.engines.drake_import import _load_plant, load_plant  # noqa: F401 - _load_plant re-exported (tests)
+from xval.harness.engines.drake_import import _load_plant, import_settings, load_plant  # noqa: F401 - _load_plant re-exported (tests)
+from xval.harness.engines.drake_integrators import integrator_settings, set_integrator
 from xval.symbolic.description import RobotDescription
 from xval.symbolic.errors import DescriptionError
 
-#: Integrator name -> Drake integration scheme (``GetIntegrationSchemes()``), None for the discrete plant.
-INTEGRATORS: dict[str, str | None] = {
-    "rk3": "runge_kutta3",
-    "rk2": "runge_kutta2",
-    "semi-explicit-euler": "semi_explicit_euler",
-    "implicit-euler": "implicit_euler",
-    "discrete": None,
-}
-FIXED_STEP: frozenset[str] = frozenset({"rk2", "semi-explicit-euler", "implicit-euler"})
 _JOINT_TYPE = {"revolute": "revolute", "prismatic": "prismatic"}
-_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
-_DEFAULT_TIME_STEP = 0.001  # MultibodyPlantConfig().time_step, s
-_DEFAULT_SCHEME = "runge_kutta3"  # SimulatorConfig() defaults
-_DEFAULT_MAX_STEP = 0.1
-_DEFAULT_ACCURACY = 1.0e-4
-#: Target accuracy of the error-controlled RK3.  Measured on the 2 s passive
-#: run at h = 8.4 ms: max |q - q_ref| 8.8e-4 rad at Drake's default 1e-4,
-#: 1.5e-5 at 1e-6, 1.6e-7 at 1e-8, 1.6e-9 at 1e-10 (about 16 x the accuracy).
-RK3_ACCURACY = 1.0e-8
-#: Newton tolerance of the implicit Euler, through its accuracy setting: at the
-#: integrator's own 0.1 the two-half-step result is ~1e-5 rad off the exact
-#: backward-Euler root; at 1e-12 the lock-step gap is < 1e-10 rad.
-IMPLICIT_ACCURACY = 1.0e-12
 
 
 class DrakeEngine(EngineBase):
@@ -149,7 +114,8 @@ class DrakeEngine(EngineBase):
             for i, j in enumerate(desc.joints) if i >= self._nf and desc.value(j.armature) != 0.0
         }  # by the file's joint names
         load = (self.model_path, 0.0, g, self._root, bool(desc.floating), rotors)
-        self.plant, self._ignored_tags = load_plant(self.model_path, self.timestep if discrete else 0.0, g, self._root, bool(desc.floating), rotors)
+        plant_step = self.timestep if discrete else 0.0
+        self.plant, self._ignored_tags = load_plant(self.model_path, plant_step, g, self._root, bool(desc.floating), rotors)
         # the scratch plant is always continuous: queries answer the continuous dynamics
         self._qplant = self.plant if not discrete else load_plant(*load)[0]
         self._qidx, self._vidx = self._map_joints(self.plant)
@@ -157,7 +123,7 @@ class DrakeEngine(EngineBase):
         self._joints_s = [self._qplant.GetJointByName(nm) for nm in source_joints(desc)[self._nf :]]
         self._near = np.zeros(desc.n)
         self._nq, self._nv = self.plant.num_positions(), self.plant.num_velocities()
-        self._settings = self._describe_settings(g, discrete)
+        self._settings = import_settings(desc, plant_step, g, self._ignored_tags) | integrator_settings(self.integrator, self.timestep)
         if rotors:
             self._settings["JointActuator.rotor_inertia, gear_ratio"] = {
                 "value": {k: list(v) for k, v in rotors.items()}, "default": "no actuators (the URDF has no transmissions)",
@@ -172,15 +138,8 @@ class DrakeEngine(EngineBase):
         self._force = self._force_port.FixValue(self.context, np.zeros(self._nv))
         if self.plant.num_actuators():  # the rotors' actuators: zero actuation, the torque is the applied force
             self.plant.get_actuation_input_port().FixValue(self.context, np.zeros(self.plant.num_actuated_dofs()))
-        scheme = INTEGRATORS[self.integrator]
-        if scheme is not None:
-            integ = ResetIntegratorFromFlags(self.simulator, scheme, self.timestep)
-            if self.integrator in FIXED_STEP:
-                integ.set_fixed_step_mode(True)  # exactly one step of h per engine step
-            if self.integrator == "rk3":
-                integ.set_target_accuracy(RK3_ACCURACY)
-            elif self.integrator == "implicit-euler":
-                integ.set_target_accuracy(IMPLICIT_ACCURACY)
+        integ = set_integrator(self.simulator, self.integrator, self.timestep)
+        if integ is not None:
             self._integ = integ
 
         self._scratch = self._qplant.CreateDefaultContext()
@@ -231,69 +190,6 @@ class DrakeEngine(EngineBase):
         if extra or plant.num_velocities() != self.desc.n:
             raise DescriptionError(self.model_path, f"joint {extra[0] if extra else '?'}", "unknown joint: not in the description")
         return np.array(qidx), np.array(vidx)
-
-    def _describe_settings(self, g: np.ndarray, discrete: bool) -> dict[str, Setting]:
-        s: dict[str, Setting] = {
-            "Parser.SetStrictParsing": {
-                "value": True,
-                "default": False,
-                "why": "by default Drake warns about an invalid inertia and loads a substitute; such a model is refused instead",
-            },
-        }
-        if self._ignored_tags:
-            s["Parser.SetStrictParsing"] = {
-                "value": False,
-                "default": False,
-                "why": "strict parsing refused only what Drake ignores and the dynamics do not use (" + "; ".join(self._ignored_tags) + "); the read-back checks every inertia",
-            }
-        if not self.desc.floating:
-            s["WeldFrames(world, base)"] = {
-                "value": True,
-                "default": False,
-                "why": "an unwelded root link is a free (quaternion floating) body: the arm would fall",
-            }
-        s |= {
-            "time_step": {
-                "value": self.timestep if discrete else 0.0,
-                "default": _DEFAULT_TIME_STEP,
-                "why": "the discrete plant steps at the engine step" if discrete else "a continuous plant, advanced by the Simulator's integrator",
-            },
-        }
-        if tuple(g) != _DEFAULT_GRAVITY:
-            s["gravity"] = {"value": g.tolist(), "default": list(_DEFAULT_GRAVITY), "why": "from the description"}
-        limited = [j.name for j in self.desc.joints if any(b is not None for b in j.limits)]
-        if discrete and limited:
-            # drake_import.unlimit_joints: a discrete plant enforces position limits (a continuous one ignores them)
-            s["joint_position_limits"] = {
-                "value": "(-inf, inf) on " + ", ".join(limited),
-                "default": "the URDF's <limit lower upper>, enforced by the discrete plant's limit constraints",
-                "why": "joint limits are read and reported, not part of xval's dynamics",
-            }
-        if discrete:
-            return s
-        scheme = INTEGRATORS[self.integrator]
-        if scheme != _DEFAULT_SCHEME:
-            s["integration_scheme"] = {"value": scheme, "default": _DEFAULT_SCHEME, "why": "chosen by the caller"}
-        s["max_step_size"] = {
-            "value": self.timestep,
-            "default": _DEFAULT_MAX_STEP,
-            "why": "the engine step (the fixed step for fixed-step integrators; an upper bound for RK3)",
-        }
-        if self.integrator in FIXED_STEP:
-            s["fixed_step_mode"] = {"value": True, "default": False, "why": "one step of exactly h per engine step, for the lock-step twin"}
-        if self.integrator == "rk3":
-            s["accuracy"] = {
-                "value": RK3_ACCURACY,
-                "default": _DEFAULT_ACCURACY,
-                "why": "compared against the reference: the default left 8.8e-4 rad on the passive run, 1e-8 leaves 1.6e-7 rad",
-            }
-        elif self.integrator == "implicit-euler":
-            s["accuracy"] = {
-                "value": IMPLICIT_ACCURACY,
-                "default": _DEFAULT_ACCURACY,
-                "why": "sets the Newton tolerance even in fixed-step mode; looser leaves the step ~1e-5 rad off the backward-Euler root",
-            }
-        return s
 
     # ------------------------------------------------------------------ simulation
     def _x(self, qidx: np.ndarray, vidx: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:

@@ -3,7 +3,8 @@
 Strict parsing is on (default: warn and load a substitute for an invalid
 inertia).  A file whose only strict-parsing errors are tags Drake ignores
 (:data:`_IGNORABLE`) is loaded again without it, and those tags are returned
-so the engine records why.
+so the engine records why.  :func:`import_settings` lists what the import sets
+that differs from Drake's defaults.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import numpy as np
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
+from xval.harness.engines.base import Setting
+from xval.symbolic.description import RobotDescription
 from xval.symbolic.errors import DescriptionError
 
 #: Strict-parsing errors that are no reason to refuse a file: a tag Drake does not read
@@ -33,6 +36,9 @@ def _only_ignored_tags(reason: str) -> list[str]:
         return []
     return [p.split(" found as")[0].split(" with a value")[0] for p in parts]
 
+
+_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+_DEFAULT_TIME_STEP = 0.001  # MultibodyPlantConfig().time_step, s
 
 #: Rotor inertia and gear ratio per joint name, ``(Ia kg m^2, N)``: one ``JointActuator`` each (reflected inertia N^2 Ia).
 Rotors = dict[str, tuple[float, float]]
@@ -118,3 +124,47 @@ def _load_plant(
         reason = " ".join(str(exc).split())
         raise DescriptionError(path, "(file)", f"Drake cannot load it: {reason}") from None
     return plant
+
+
+def import_settings(desc: RobotDescription, time_step: float, gravity: np.ndarray, ignored_tags: list[str]) -> dict[str, Setting]:
+    """The settings of :func:`load_plant` that differ from Drake's defaults, for ``desc`` on a plant of ``time_step`` s.
+
+    ``time_step`` 0 is a continuous plant; ``ignored_tags`` are what
+    :func:`load_plant` returned (strict parsing then off).
+    """
+    discrete = time_step > 0.0
+    s: dict[str, Setting] = {
+        "Parser.SetStrictParsing": {
+            "value": True,
+            "default": False,
+            "why": "by default Drake warns about an invalid inertia and loads a substitute; such a model is refused instead",
+        },
+    }
+    if ignored_tags:
+        s["Parser.SetStrictParsing"] = {
+            "value": False,
+            "default": False,
+            "why": "strict parsing refused only what Drake ignores and the dynamics do not use (" + "; ".join(ignored_tags) + "); the read-back checks every inertia",
+        }
+    if not desc.floating:
+        s["WeldFrames(world, base)"] = {
+            "value": True,
+            "default": False,
+            "why": "an unwelded root link is a free (quaternion floating) body: the arm would fall",
+        }
+    s["time_step"] = {
+        "value": time_step,
+        "default": _DEFAULT_TIME_STEP,
+        "why": "the discrete plant steps at the engine step" if discrete else "a continuous plant, advanced by the Simulator's integrator",
+    }
+    if tuple(gravity) != _DEFAULT_GRAVITY:
+        s["gravity"] = {"value": gravity.tolist(), "default": list(_DEFAULT_GRAVITY), "why": "from the description"}
+    limited = [j.name for j in desc.joints if any(b is not None for b in j.limits)]
+    if discrete and limited:
+        # unlimit_joints: a discrete plant enforces position limits (a continuous one ignores them)
+        s["joint_position_limits"] = {
+            "value": "(-inf, inf) on " + ", ".join(limited),
+            "default": "the URDF's <limit lower upper>, enforced by the discrete plant's limit constraints",
+            "why": "joint limits are read and reported, not part of xval's dynamics",
+        }
+    return s
