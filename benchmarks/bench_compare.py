@@ -50,7 +50,8 @@ def simulators(runs: int) -> dict[str, float]:
     from xval.harness.controller import design_for
     from xval.harness.engines.registry import ENGINES
     from xval.harness.lockstep import run_lockstep
-    from xval.harness.simulate import RunConfig, run_cvodes, run_engine, run_reference
+    from xval.harness.simulate import RunConfig, run_engine
+    from xval.harness.reference_runs import run_cvodes, run_reference
     from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
     model = load_model(DEFAULT_ROBOT)

@@ -33,7 +33,8 @@ from xval.harness.report_schema import Report, SimulatorEntry, StaticEngine, Tol
 from xval.harness.results import RunResult
 from xval.harness.run_files import write_run_files
 from xval.harness.scenarios import Scenario
-from xval.harness.simulate import REF_ATOL, REF_RTOL, PendingRun, RunConfig, max_gap, run_cvodes, run_reference, start_engine
+from xval.harness.simulate import PendingRun, RunConfig, max_gap, start_engine
+from xval.harness.reference_runs import REF_ATOL, REF_RTOL, run_cvodes, run_reference
 from xval.symbolic.errors import DescriptionError, XvalError
 from xval.symbolic.model import DEFAULT_ROBOT, load_model
 

@@ -36,7 +36,7 @@ from xval.harness.report_schema import (
     Tolerances,
     static_check_from_dict,
 )
-from xval.harness.simulate import REF_ATOL, REF_RTOL
+from xval.harness.reference_runs import REF_ATOL, REF_RTOL
 
 
 def versions() -> dict[str, str]:

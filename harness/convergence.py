@@ -26,7 +26,7 @@ FLOOR_FACTOR = 100.0
 #: a few hundred operations per evaluation, accumulated over the run).
 ENERGY_ROUNDOFF_REL = 1e-13
 #: Reference accuracy floor for trajectory errors: the reference moves by
-#: < 1e-12 rad when its tolerances are tightened tenfold (harness/simulate.py).
+#: < 1e-12 rad when its tolerances are tightened tenfold (harness/reference_runs.py).
 TRAJ_FLOOR_RAD = 1e-12
 
 

@@ -20,9 +20,10 @@ import numpy as np
 
 from xval.harness.controller import LQController
 from xval.harness.defaults import COULOMB_EPS
+from xval.harness.metrics_dissipation import JointFriction
 from xval.harness.results import RunResult
 from xval.harness.scenarios import Scenario
-from xval.harness.simulate import STEP_CHUNK, BudgetExceeded, RunConfig, closed_loop, command_fn, coulomb_per_joint, deadline_after, finish_trajectory
+from xval.harness.simulate import STEP_CHUNK, BudgetExceeded, RunConfig, closed_loop, command_fn, deadline_after, finish_trajectory
 from xval.symbolic.model import CompiledModel
 
 
@@ -68,7 +69,7 @@ def run_lockstep(
     n = model.n
     h = cfg.dt / cfg.substeps
     command = command_fn(controller, scenario, model)
-    fs = coulomb_per_joint(model)
+    fs = JointFriction.of_model(model).coulomb
     if scheme in ("semi-implicit-euler", "semi-implicit-euler-implicit-damping"):
         step = semi_implicit_step(model, h, implicit_damping=scheme.endswith("implicit-damping"))
         deadline: list[float | None] = [None]
@@ -150,13 +151,6 @@ def _regularised(ca: Any, u: Any, qd: Any, fs: np.ndarray) -> Any:
     return u + ca.DM(fs) * (ca.sign(qd) - ca.tanh(qd / COULOMB_EPS))
 
 
-def viscous_per_joint(model: CompiledModel) -> np.ndarray:
-    """Viscous friction ``Fv`` per joint (N m s/rad or N s/m) from the model's base parameters (kind ``"friction"``), shape (n,)."""
-    from xval.harness.metrics_dissipation import JointFriction
-
-    return JointFriction.of_model(model).viscous
-
-
 def semi_implicit_step(model: CompiledModel, h: float, *, implicit_damping: bool) -> Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """One semi-implicit Euler step ``(q, qd, u) -> (q1, qd1)`` with an engine's own friction laws.
 
@@ -171,7 +165,8 @@ def semi_implicit_step(model: CompiledModel, h: float, *, implicit_damping: bool
     from xval.harness.engines.base import coulomb_impulse
 
     fd, mass = model.forward_dynamics, model.mass_matrix
-    fs, fv = coulomb_per_joint(model), viscous_per_joint(model)
+    friction = JointFriction.of_model(model)
+    fs, fv = friction.coulomb, friction.viscous
     implicit = implicit_damping and bool(fv.any())
 
     def step(q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

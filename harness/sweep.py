@@ -135,7 +135,8 @@ def run_sweep(opts: SweepOptions) -> dict[str, Any]:
 
 
 def _run(opts: SweepOptions) -> dict[str, Any]:
-    from xval.harness.simulate import RunConfig, run_reference
+    from xval.harness.simulate import RunConfig
+    from xval.harness.reference_runs import run_reference
 
     t_start = time.perf_counter()
     robot_arg = str(opts.robot) if opts.robot else ""

@@ -27,6 +27,8 @@ Conventions
 
 from __future__ import annotations
 
+import copy
+
 import functools
 import tomllib
 from dataclasses import dataclass, field
@@ -343,8 +345,28 @@ def load_description(path: str | Path, *, floating_base: bool | None = None) -> 
     return parse_description(text, str(path))
 
 
+#: Descriptions parsed in this process by ``(text, path)``: a command reads the same TOML several
+#: times (bundle, check, paper check), 70 ms each for the default robot; a copy of a kept one is 3 ms.
+_PARSED: dict[tuple[str, str], RobotDescription] = {}
+_PARSED_MAX = 16
+
+
 def parse_description(text: str, path: str = "<string>") -> RobotDescription:
-    """Check a description given as TOML text; see :func:`load_description`."""
+    """Check a description given as TOML text; see :func:`load_description`.
+
+    The same text and path give an equal, independent description (a deep copy of the one parsed
+    first in this process: nothing a caller changes in it reaches another).
+    """
+    kept = _PARSED.get((text, path))
+    if kept is None:
+        kept = _parse_toml(text, path)
+        if len(_PARSED) >= _PARSED_MAX:
+            _PARSED.pop(next(iter(_PARSED)))
+        _PARSED[(text, path)] = kept
+    return copy.deepcopy(kept)
+
+
+def _parse_toml(text: str, path: str) -> RobotDescription:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

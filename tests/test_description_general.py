@@ -367,3 +367,26 @@ def test_digest_is_canonical_and_names_the_format():
     assert a.digest == b.digest != c.digest
     mj = SourceModel("src", "robot.xml", "mjcf", "base_link", tuple(links), (_joint("j1", "revolute", "base_link", "l1"),), np.array([0, 0, -9.81]))
     assert description_from_source(mj).digest != a.digest
+
+
+def test_a_text_parsed_again_is_an_equal_independent_description():
+    """parse_description keeps what it parsed: a second parse of the same text must equal a first, share nothing
+    a caller can change, and a bad text must fail every time (nothing kept)."""
+    from xval.symbolic.model import ROBOTS
+
+    path = ROBOTS / "scara_pendulum.toml"
+    text = path.read_text()
+    first = parse_description(text, str(path))
+    first.values[next(iter(first.values))] = -123.0
+    first.op[0] = 99.0
+    first.source_names["x"] = "y"
+    second = parse_description(text, str(path))
+    assert second is not first and second.values is not first.values and second.op is not first.op
+    assert -123.0 not in second.values.values() and second.op[0] != 99.0 and "x" not in second.source_names
+    fresh = __import__("xval.symbolic.description", fromlist=["_parse_toml"])._parse_toml(text, str(path))
+    assert second.digest == fresh.digest and second.values == fresh.values and np.array_equal(second.op, fresh.op)
+    assert [j.name for j in second.joints] == [j.name for j in fresh.joints] and second.links == fresh.links
+    bad = text.replace("[robot]", "[robot", 1)
+    for _ in range(2):
+        with pytest.raises(DescriptionError):
+            parse_description(bad, "bad.toml")

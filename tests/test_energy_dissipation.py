@@ -26,7 +26,8 @@ from xval.harness.metrics import energy_balance, energy_series
 from xval.harness.metrics_dissipation import JointFriction, dissipated_work, interval_integrals
 from xval.harness.results import Trajectory
 from xval.harness.scenarios import Scenario
-from xval.harness.simulate import RunConfig, run_reference
+from xval.harness.simulate import RunConfig
+from xval.harness.reference_runs import run_reference
 from xval.symbolic.model import load_model
 
 # One revolute joint about z, gravity along -y (in the joint's plane): a pendulum.
@@ -187,7 +188,7 @@ def _independent_interval_work(traj: Trajectory, dt: float) -> np.ndarray:
 @pytest.fixture(scope="module")
 def passive_pendulum(pendulum):
     from xval.harness.reference_dissipation import reference_dissipation
-    from xval.harness.simulate import REF_ATOL, REF_RTOL
+    from xval.harness.reference_runs import REF_ATOL, REF_RTOL
 
     dt = 0.01
     traj = _passive_run(pendulum, 1.0, 2.0, dt)
@@ -213,7 +214,7 @@ def test_integrated_dissipated_work_matches_an_independent_ode_on_every_interval
 def test_a_different_coulomb_law_shows_as_a_state_gap(pendulum, passive_pendulum):
     """Integrated with the exact sign law instead of the reference's tanh, the intervals miss the samples (2.2e-5)."""
     from xval.harness.reference_dissipation import reference_dissipation
-    from xval.harness.simulate import REF_ATOL, REF_RTOL
+    from xval.harness.reference_runs import REF_ATOL, REF_RTOL
 
     traj, dt, _ = passive_pendulum
     d = reference_dissipation(pendulum, traj, dt, rtol=REF_RTOL, atol=REF_ATOL, friction=JointFriction.of_model(pendulum))
@@ -237,7 +238,7 @@ def test_with_the_integrated_work_every_interval_closes_reversals_included(passi
 
 def test_a_model_without_friction_integrates_nothing(tmp_path):
     from xval.harness.reference_dissipation import reference_dissipation, reference_rhs, reference_friction
-    from xval.harness.simulate import REF_ATOL, REF_RTOL
+    from xval.harness.reference_runs import REF_ATOL, REF_RTOL
 
     text = PENDULUM.replace(f"viscous = {FV}", "viscous = 0.0").replace(f"coulomb = {FS}\n", "coulomb = 0.0\n")
     text = text.replace(f"coulomb_offset = {FO}", "coulomb_offset = 0.0").replace('"friction_pendulum"', '"bare_pendulum"')
@@ -255,7 +256,7 @@ def test_a_non_finite_sample_spoils_only_its_intervals(pendulum, passive_pendulu
     import dataclasses
 
     from xval.harness.reference_dissipation import reference_dissipation
-    from xval.harness.simulate import REF_ATOL, REF_RTOL
+    from xval.harness.reference_runs import REF_ATOL, REF_RTOL
 
     traj, dt, d = passive_pendulum
     x = traj.x.copy()
@@ -268,7 +269,7 @@ def test_a_non_finite_sample_spoils_only_its_intervals(pendulum, passive_pendulu
 
 def test_an_interrupt_in_the_right_hand_side_is_raised_not_swallowed(pendulum, passive_pendulum):
     from xval.harness.reference_dissipation import reference_dissipation
-    from xval.harness.simulate import REF_ATOL, REF_RTOL
+    from xval.harness.reference_runs import REF_ATOL, REF_RTOL
 
     class Interrupted:
         n = pendulum.n

@@ -41,7 +41,8 @@ def _scara_copy(tmp: Path, coulomb: bool) -> Path:
 
 def _passive_reference(path: Path):
     from xval.harness.bundle import load_bundle
-    from xval.harness.simulate import RunConfig, run_reference
+    from xval.harness.simulate import RunConfig
+    from xval.harness.reference_runs import run_reference
     from xval.symbolic.model import load_model
 
     bundle, model = load_bundle(path), load_model(path)
@@ -98,7 +99,7 @@ def test_integrated_dissipated_work_closes_every_interval_reversals_included(cou
     from xval.harness.metrics_dissipation import coulomb_reversals
     from xval.harness.reference_dissipation import reference_dissipation
     from xval.harness.report_schema import ScenarioMetrics
-    from xval.harness.simulate import REF_ATOL, REF_RTOL
+    from xval.harness.reference_runs import REF_ATOL, REF_RTOL
 
     model, run = coulomb_run
     dt = float(run.trajectory.t[1] - run.trajectory.t[0])

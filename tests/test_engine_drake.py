@@ -34,7 +34,8 @@ from xval.harness.engines.drake_integrators import FIXED_STEP, INTEGRATORS, RK3_
 from xval.harness.bundle import load_bundle
 from xval.harness.scenarios import Scenario
 from xval.harness.lockstep import run_lockstep
-from xval.harness.simulate import RunConfig, run_reference
+from xval.harness.simulate import RunConfig
+from xval.harness.reference_runs import run_reference
 from xval.harness.convergence import ENERGY_ROUNDOFF_REL, fit_order
 from xval.symbolic.description import RobotDescription, load_description
 from xval.symbolic.errors import DescriptionError

@@ -66,7 +66,8 @@ def test_lq_holds_the_op_of_an_arm_that_needs_torque():
     from xval.harness.bundle import load_bundle
     from xval.harness.controller import design_for
     from xval.harness.scenarios import Scenario
-    from xval.harness.simulate import RunConfig, run_reference
+    from xval.harness.simulate import RunConfig
+    from xval.harness.reference_runs import run_reference
     from xval.symbolic.model import load_model
 
     bundle = load_bundle(PLANAR)

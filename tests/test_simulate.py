@@ -11,7 +11,8 @@ from xval.harness.engines.registry import ENGINES
 from xval.harness.report_schema import Tolerances
 from xval.harness.run_files import read_npz, write_run_files
 from xval.harness.lockstep import run_lockstep, scheme_for
-from xval.harness.simulate import REF_ATOL, REF_RTOL, RunConfig, max_gap, run_cvodes, run_engine, run_reference
+from xval.harness.simulate import RunConfig, max_gap, run_engine
+from xval.harness.reference_runs import REF_ATOL, REF_RTOL, run_cvodes, run_reference
 
 
 @pytest.fixture(scope="module")
