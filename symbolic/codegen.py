@@ -176,6 +176,9 @@ DEFER_ABOVE = 30_000
 #: Optimization of the hot units: ``-Og`` runs CasADi's straight-line code as fast as
 #: ``-O1`` and compiles in half its time on large functions (see :mod:`xval.symbolic.compiler`).
 HOT_LEVEL = "-Og"
+#: What including ``Python.h`` and numpy's headers costs a unit to compile, as bytes of generated C
+#: compiled in the same time (measured on the SCARA pendulum's units; orders the compilations only).
+PYTHON_HEADERS_BYTES = 16_000
 COLD_LEVEL = "-O0"
 #: Optimization of the vector kernels (:mod:`xval.symbolic.vector_kernel`).
 VECTOR_LEVEL = "-Og"
@@ -363,8 +366,10 @@ def generate_c(functions: list[ca.Function], specs: list[FunctionSpec], folder: 
                 fh.write(text)
         out.append(Unit(folder / "vector.c", VECTOR_LEVEL, False, ISAS[vplan.isa][1], True, ("-lmvec",) if vplan.fast else ()))
         out.append(Unit(folder / "scalar.c", VECTOR_LEVEL, False, (), True))
-    # the largest sources first: the compilers running at once finish closer together
-    return sorted(out, key=lambda u: -u.path.stat().st_size)
+    # the costliest first, so that the compilers running at once finish closer together: a unit
+    # costs about its size, and one with the CPython entry points also Python's and numpy's
+    # headers (SCARA pendulum: entry.c, 19 kB, 0.34 s at -O1; hot_1.c, 20 kB, 0.19 s at -Og)
+    return sorted(out, key=lambda u: -(u.path.stat().st_size + (PYTHON_HEADERS_BYTES if u.python else 0)))
 
 
 def save_function(f: ca.Function, folder: Path) -> Path:
