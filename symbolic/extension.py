@@ -100,6 +100,10 @@ static int xval_spare_free(PyArrayObject* a, int nd, const npy_intp* dims) {
      next one-state call returns it instead of a new one (a freshly allocated array cost about as much
      as a small kernel).  Nobody can see the reuse: nothing else refers to the array. */
   int d;
+#ifdef Py_GIL_DISABLED
+  /* free-threaded CPython: another thread may hold the array without a visible reference count */
+  return 0;
+#endif
   if (a == NULL || Py_REFCNT(a) != 1 || Py_TYPE(a) != &PyArray_Type || ((PyArrayObject_fields*)a)->weakreflist != NULL)
     return 0;
   if (PyArray_NDIM(a) != nd || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISCARRAY(a) || !PyArray_CHKFLAGS(a, NPY_ARRAY_OWNDATA) ||
