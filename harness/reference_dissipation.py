@@ -28,13 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from xval.harness.defaults import COULOMB_EPS
+from xval.harness.interval_dopri5 import IntervalDopri5
 from xval.harness.isolation import heartbeat
 from xval.harness.metrics_dissipation import JointFriction
 from xval.harness.results import Trajectory
 from xval.symbolic.model import CompiledModel
 
-#: DOPRI5's step budget per interval, the reference's.
-NSTEPS = 1_000_000
 #: How the dissipated work of the reference was obtained, for its ``info["settings"]``.
 SETTING = {
     "value": "integrated beside the reference: W_d' = qd . f(qd) with the same right-hand side, DOPRI5, rtol and atol, "
@@ -107,8 +106,6 @@ def reference_dissipation(model: CompiledModel, traj: Trajectory, dt: float, *, 
     Dissipation or None
         None when the model has no friction (nothing is integrated).
     """
-    from scipy.integrate import ode
-
     friction = reference_friction(model) if friction is None else friction
     if not friction.any:
         return None
@@ -117,24 +114,14 @@ def reference_dissipation(model: CompiledModel, traj: Trajectory, dt: float, *, 
     power = friction.power_fn()
     held = np.zeros(n)
     out = np.zeros(2 * n + 1)   # DOPRI5 copies what the right-hand side returns: one buffer serves every call
-    # SciPy's DOPRI5 swallows an exception raised in the right-hand side and keeps calling it;
-    # as in the reference, it is kept, the solver stopped through solout, and re-raised
-    pending: list[BaseException] = []
 
-    def rhs(_t: float, y: np.ndarray) -> np.ndarray:
-        if pending:
-            return np.zeros(2 * n + 1)
-        try:
-            x = y[: 2 * n]
-            out[: 2 * n] = f(x, held)
-            out[2 * n] = power(x[n:])
-            return out
-        except BaseException as exc:  # KeyboardInterrupt included
-            pending.append(exc)
-            return np.zeros(2 * n + 1)
+    def rhs(y: np.ndarray) -> np.ndarray:
+        x = y[: 2 * n]
+        out[: 2 * n] = f(x, held)
+        out[2 * n] = power(x[n:])
+        return out
 
-    solver = ode(rhs).set_integrator("dopri5", rtol=rtol, atol=atol, nsteps=NSTEPS)
-    solver.set_solout(lambda t, y: -1 if pending else 0)
+    solver = IntervalDopri5(rhs, 2 * n + 1, rtol=rtol, atol=atol)   # as the reference: a Ctrl-C in f stops it
     t, x, u = np.asarray(traj.t, float), np.asarray(traj.x, float), np.asarray(traj.u, float)
     work = np.zeros(len(t))
     gaps: list[float] = []
@@ -143,11 +130,8 @@ def reference_dissipation(model: CompiledModel, traj: Trajectory, dt: float, *, 
             work[k + 1] = np.nan
             continue
         held[:] = u[k]
-        solver.set_initial_value(np.concatenate((x[k], (0.0,))), t[k])   # W_d from 0 on every interval
-        y = solver.integrate(t[k] + dt)
-        if pending:
-            raise pending.pop()
-        if not solver.successful():
+        y = solver.integrate(np.concatenate((x[k], (0.0,))), t[k], t[k] + dt)   # W_d from 0 on every interval
+        if y is None:
             work[k + 1] = np.nan
             continue
         work[k + 1] = y[2 * n]

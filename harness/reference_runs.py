@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from xval.harness.controller import LQController
+from xval.harness.interval_dopri5 import IntervalDopri5
 from xval.harness.defaults import COULOMB_EPS
 from xval.harness.metrics_dissipation import JointFriction
 from xval.harness.reference_dissipation import SETTING, reference_dissipation, reference_friction, reference_rhs
@@ -45,39 +46,18 @@ def run_reference(
     ``dissipated_work``: integrate the friction's work W_d beside the run into ``trajectory.dissipated``
     (:mod:`xval.harness.reference_dissipation`; None without friction or after a timeout).
     """
-    from scipy.integrate import ode
-
     n = model.n
     held = np.zeros(n)
     f = reference_rhs(model, reference_friction(model))   # Fs tanh(qd / COULOMB_EPS) in place of the model's Fs sign(qd)
-    # SciPy's DOPRI5 swallows an exception raised in the right-hand side and
-    # keeps calling it until nsteps is spent; a Ctrl-C would hang the run for
-    # minutes.  The exception is kept, the solver is stopped through solout,
-    # and the exception re-raised after integrate().
-    pending: list[BaseException] = []
-
-    def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        if pending:
-            return np.zeros(2 * n)
-        try:
-            return f(y, held)
-        except BaseException as exc:  # KeyboardInterrupt included
-            pending.append(exc)
-            return np.zeros(2 * n)
-
-    solver = ode(rhs).set_integrator("dopri5", rtol=rtol, atol=atol, nsteps=1_000_000)
-    solver.set_solout(lambda t, y: -1 if pending else 0)
+    solver = IntervalDopri5(lambda y: f(y, held), 2 * n, rtol=rtol, atol=atol)   # a Ctrl-C in f stops it
     command = command_fn(controller, scenario, model)
     evals = [0]
 
     def advance(t0: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         held[:] = u
-        solver.set_initial_value(x, t0)
-        y = solver.integrate(t0 + cfg.dt)
-        if pending:
-            raise pending.pop()
-        if not solver.successful():
-            raise FloatingPointError(f"DOPRI5 failed with code {solver.get_return_code()}")
+        y = solver.integrate(x, t0, t0 + cfg.dt)
+        if y is None:
+            raise FloatingPointError(f"DOPRI5 failed with code {solver.return_code}")
         evals[0] += 1
         return y
 

@@ -345,28 +345,18 @@ def load_description(path: str | Path, *, floating_base: bool | None = None) -> 
     return parse_description(text, str(path))
 
 
-#: Descriptions parsed in this process by ``(text, path)``: a command reads the same TOML several
-#: times (bundle, check, paper check), 70 ms each for the default robot; a copy of a kept one is 3 ms.
-_PARSED: dict[tuple[str, str], RobotDescription] = {}
-_PARSED_MAX = 16
-
-
 def parse_description(text: str, path: str = "<string>") -> RobotDescription:
     """Check a description given as TOML text; see :func:`load_description`.
 
     The same text and path give an equal, independent description (a deep copy of the one parsed
-    first in this process: nothing a caller changes in it reaches another).
+    first in this process: nothing a caller changes in it reaches another).  A command reads the
+    same TOML several times (bundle, check, paper check): 70 ms each for the default robot, 3 ms a copy.
     """
-    kept = _PARSED.get((text, path))
-    if kept is None:
-        kept = _parse_toml(text, path)
-        if len(_PARSED) >= _PARSED_MAX:
-            _PARSED.pop(next(iter(_PARSED)))
-        _PARSED[(text, path)] = kept
-    return copy.deepcopy(kept)
+    return copy.deepcopy(_parsed(text, path))
 
 
 def _parse_toml(text: str, path: str) -> RobotDescription:
+    """:func:`parse_description` without the copy (a raised error is never kept)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -374,6 +364,9 @@ def _parse_toml(text: str, path: str) -> RobotDescription:
     except RecursionError:
         raise DescriptionError(path, "(syntax)", "expected valid TOML: nested too deeply") from None
     return parse_description_data(data, path)
+
+
+_parsed = functools.lru_cache(maxsize=16)(_parse_toml)
 
 
 def parse_description_data(data: Any, path: str, *, source_format: str = "toml",
