@@ -18,7 +18,8 @@ Prints, with the machine and versions:
   ratio of the two, and the breakdown of the run (``report.json``'s
   ``timings_s``), median of N fresh processes; beside it the same run with
   the plots and MCAP logs made one after the other in the process
-  (``CompareOptions.overlap = False``); goal warm <= 3 s.  CPU is user +
+  (``CompareOptions.overlap = False``); goal warm <= 3 s.  The overlapped
+  figure is the ``xval compare`` command itself.  CPU is user +
   system time of the process and its workers: it does not depend on how
   busy the machine is, the wall time does.
 
@@ -77,13 +78,15 @@ def simulators(runs: int) -> dict[str, float]:
     return out
 
 
-#: A fresh process running ``run_compare`` with ``overlap`` as given (argv: out folder, overlap 0/1).
-DRIVER = """
-import sys
+#: A fresh process running ``run_compare`` without the overlap (argv: out folder), ending as
+#: the command does (harness/cli.py: no cyclic collection at exit).
+SERIAL_DRIVER = """
+import gc, sys
 from pathlib import Path
 import xval.harness.cli  # the same imports as `xval compare`
 from xval.harness.compare import CompareOptions, run_compare
-run_compare(CompareOptions(out=Path(sys.argv[1]), overlap=sys.argv[2] == "1"))
+run_compare(CompareOptions(out=Path(sys.argv[1]), overlap=False))
+gc.freeze()
 """
 
 
@@ -114,8 +117,9 @@ def warm_compare(tmp: Path, runs: int) -> dict[str, dict[str, float]]:
     for _ in range(runs):  # interleaved, so that a busy spell of the machine hits all three alike
         w, c = _timed([sys.executable, "-c", "import xval.harness.cli"], env)
         samples["import floor"].append({"wall": w, "cpu": c})
-        for label, flag in (("compare (overlap)", "1"), ("compare (serial)", "0")):
-            w, c = _timed([sys.executable, "-c", DRIVER, str(tmp / "warm"), flag], env)
+        command = [sys.executable, "-m", "xval.harness.cli", "compare", "--out", str(tmp / "warm"), "--quiet"]
+        for label, cmd in (("compare (overlap)", command), ("compare (serial)", [sys.executable, "-c", SERIAL_DRIVER, str(tmp / "warm")])):
+            w, c = _timed(cmd, env)
             timings = json.loads((tmp / "warm" / "report.json").read_text())["timings_s"]
             samples[label].append({"wall": w, "cpu": c, **{f"  {k}": float(v) for k, v in timings.items()}})
     return {label: {k: statistics.median(r[k] for r in rows) for k in rows[0]} for label, rows in samples.items()}

@@ -175,6 +175,24 @@ def main(argv: list[str] | None = None) -> None:
         _run(argv)
     except KeyboardInterrupt:  # a Ctrl-C that reaches us while exiting (a latched one re-raised in cleanup)
         sys.exit(INTERRUPTED_EXIT)
+    finally:
+        _no_collection_at_exit()
+
+
+def _no_collection_at_exit() -> None:
+    """Take every live object out of the cyclic GC's reach before the interpreter shuts down.
+
+    At shutdown CPython runs full collections over every tracked object while
+    it tears the modules down: with sympy, CasADi, matplotlib and five engines
+    loaded that was 0.4 s of a warm ``xval compare``'s 3.5 s
+    (``benchmarks/bench_compare.py``), spent on garbage of a process that is
+    ending.  Every atexit handler and ``weakref.finalize`` still runs, and
+    the standard streams are still flushed; every file xval writes is closed
+    (and renamed into place) before the command returns.
+    """
+    import gc
+
+    gc.freeze()
 
 
 def _run(argv: list[str] | None) -> None:

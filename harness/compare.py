@@ -119,7 +119,7 @@ def _run_compare(opts: CompareOptions, workers: Workers) -> Report:
     desc = bundle.description
     timings["model"] = time.perf_counter() - t
     if opts.overlap and opts.render:  # forked first: it imports matplotlib while this process goes on
-        from xval.harness.report import FigureWorker
+        from xval.harness.figure_worker import FigureWorker
 
         aside.figures = workers.start(lambda: FigureWorker(desc), FigureWorker.cancel)
     if opts.overlap:  # the paper check and versions, on a core the imports below leave idle
@@ -150,6 +150,8 @@ def _run_compare(opts: CompareOptions, workers: Workers) -> Report:
     import scipy.integrate  # noqa: F401
     gc.freeze()  # the model and these modules, as in run_compare (unfrozen there at the end)
 
+    scenario_names = tuple(dict.fromkeys(s.name for s in scen))
+    conserve = frozenset(s.name for s in scen if s.expect == "conserve-energy")
     for s in scen:
         done = _simulate(opts, workers, aside, engines, desc, model, controller, s, cfg, ref_cfg, runs, ref_extra)
         for e, r in zip(engines, done):
@@ -164,6 +166,11 @@ def _run_compare(opts: CompareOptions, workers: Workers) -> Report:
                 # semi-implicit Euler at dt / substeps)
                 twin = next((t for t in twins[s.name].values() if t.info.get("integrator") == scheme), None)
                 twins[s.name][e] = twin or run_lockstep(model, controller, s, cfg, scheme, name=f"lockstep-{scheme}")
+        if aside.figures is not None:  # drawn while the next scenario runs
+            from xval.harness.report import trajectories_of
+
+            drawn, notes = trajectories_of(s.name, list(opts.simulators), runs[s.name])
+            aside.figures.add(scenario_names, conserve, s.name, drawn, notes)
         if opts.on_scenario is not None:
             opts.on_scenario(s.name, list(runs[s.name].values()) + _unique(twins[s.name].values()), desc)
         if opts.overlap and opts.mcap:
@@ -173,13 +180,7 @@ def _run_compare(opts: CompareOptions, workers: Workers) -> Report:
             aside.mcap[s.name] = workers.start(lambda: PendingMcap(s.name, logged, desc, engine_steps=opts.engine_steps), PendingMcap.cancel)
     timings["simulation"] = time.perf_counter() - t
     if aside.figures is not None:
-        from xval.harness.report import trajectories_of
-
-        trajs, notes = {}, []
-        for name in dict.fromkeys(s.name for s in scen):
-            trajs[name], n = trajectories_of(name, list(opts.simulators), runs[name])
-            notes += n
-        aside.figures.draw(tuple(trajs), frozenset(s.name for s in scen if s.expect == "conserve-energy"), trajs, notes)
+        aside.figures.close(scenario_names, conserve)
 
     static: dict[str, Any] = {}
     if engines and opts.static_states > 0:

@@ -23,7 +23,7 @@ from xval.harness.interrupts import SigintLatch
 if TYPE_CHECKING:  # imported where used: only a run that overlaps its work needs them
     from xval.harness.isolation import IsolatedJob
     from xval.harness.mcap_pending import PendingMcap
-    from xval.harness.report import FigureWorker
+    from xval.harness.figure_worker import FigureWorker
 
 T = TypeVar("T")
 

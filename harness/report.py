@@ -20,20 +20,18 @@ unavailable, run failed before its first sample, a missing or unreadable
 
 from __future__ import annotations
 
-import gc
 import io
 import json
-import multiprocessing as mp
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from xval.harness import plots, report_sections
+from xval.harness import report_sections
 from xval.harness.atomic import write_bytes
 from xval.harness.page import cell, write_page
+from xval.harness.report_figures import Figure, PlotInputs, figures
 from xval.harness.report_schema import Report
 
 #: The Foxglove how-to appended to every report.
@@ -80,30 +78,6 @@ def _load_desc(report: Report, run_dir: Path) -> tuple[Any, str]:
     return None, f"the robot description {p} was not found"
 
 
-@dataclass(frozen=True)
-class PlotInputs:
-    """What the plots take besides the trajectories.
-
-    Attributes
-    ----------
-    scenarios : tuple of str
-        Scenario names in run order; the 3-D snapshot shows the first one's reference run.
-    conserve_energy : frozenset of str
-        Scenarios expected to conserve energy (they get an energy-drift plot).
-    robot : callable
-        Returns ``(description, "")``, or ``(None, why)`` when the robot cannot be
-        loaded; called only when the snapshot is drawn.
-    """
-
-    scenarios: tuple[str, ...]
-    conserve_energy: frozenset[str]
-    robot: Callable[[], tuple[Any, str]]
-
-
-#: One figure: ``(file name, PNG bytes, caption, section)``.
-Figure = tuple[str, bytes, str, str]
-
-
 def plot_inputs(report: Report, run_dir: Path) -> PlotInputs:
     """The plot inputs of a run folder's report (the robot loaded from the path the report names)."""
     conserve = frozenset(s for s, sc in report.config.scenarios.items() if sc.expect == "conserve-energy")
@@ -137,133 +111,6 @@ def trajectories_of(scenario: str, sims: list[str], runs: Mapping[str, Any]) -> 
             continue
         out[sim] = traj
     return out, notes
-
-
-def figures(inputs: PlotInputs, trajs: dict[str, dict[str, Any]], notes: list[str]) -> list[Figure]:
-    """Every plot of a comparison (``notes`` gets what was left out and why); drawing twice gives the same bytes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    rc = {"font.size": 9, "axes.titlesize": 10, "path.simplify": True, "axes.prop_cycle": matplotlib.rcParamsDefault["axes.prop_cycle"]}
-    # a diverged run holds NaN/inf: its arithmetic is expected, not worth a warning
-    with matplotlib.rc_context(rc), np.errstate(all="ignore"):
-        return _figures(inputs, trajs, notes)
-
-
-def _figures(inputs: PlotInputs, trajs: dict[str, dict[str, Any]], notes: list[str]) -> list[Figure]:
-    """``(file name, PNG, caption, section)`` of every plot."""
-    figs: list[Figure] = []
-    with_runs = {s: r for s, r in trajs.items() if r}
-    for scen, runs in with_runs.items():
-        figs.append((f"joint_angles_{scen}.png", plots.png(plots.joint_angles(scen, runs)), f"{scen}: first and last joint against time", "time"))
-    if with_runs:
-        figs.append(("error_vs_reference.png", plots.png(plots.errors(with_runs)), "max over joints of |q − q_ref| against time", "error"))
-        figs.append(("energy_residual.png", plots.png(plots.residuals(with_runs, inputs.robot()[0])), "energy-balance residual |ΔH − W + W_d|", "energy"))
-    for scen, runs in with_runs.items():
-        if scen in inputs.conserve_energy:
-            figs.append((f"energy_drift_{scen}.png", plots.png(plots.drift(scen, runs)), f"{scen}: energy drift H(t) − H(0)", "energy"))
-    first = inputs.scenarios[0] if inputs.scenarios else None
-    ref = trajs.get(first, {}).get("reference") if first else None
-    if ref is None:
-        notes.append(f"3-D snapshot skipped: no reference trajectory of {first or 'any scenario'}")
-        return figs
-    desc, why = inputs.robot()
-    if desc is None:
-        notes.append(f"3-D snapshot skipped: {why}")
-        return figs
-    try:
-        figs.append((f"snapshot_3d_{first}.png", plots.png(plots.snapshot(desc, ref, first)), f"3-D snapshot of the reference {first} run", "snapshot"))
-    except Exception as exc:
-        notes.append(f"3-D snapshot skipped: {type(exc).__name__}: {exc}")
-    return figs
-
-
-class FigureWorker:
-    """A comparison's plots drawn in a worker process forked before the runs.
-
-    The worker imports matplotlib while the caller goes on; :meth:`draw` sends
-    it the trajectories (as :func:`trajectories_of` gives them) and returns at
-    once; :meth:`result` waits for ``(figures, notes)``, the same ones
-    :func:`figures` gives in this process.  With isolation off
-    (``XVAL_IN_PROCESS=1``, inside a worker) the plots are drawn in
-    :meth:`result`, in this process, and so they are when the worker dies.
-
-    Parameters
-    ----------
-    robot : RobotDescription
-        The robot of the 3-D snapshot.
-    """
-
-    def __init__(self, robot: Any) -> None:
-        from xval.harness.isolation import isolation_enabled, start_isolated
-
-        self._robot = robot
-        self._job: Any = None
-        self._payload: tuple[PlotInputs, dict[str, dict[str, Any]], list[str]] | None = None
-        if isolation_enabled():
-            ctx = mp.get_context("fork")
-            reader, self._writer = ctx.Pipe(duplex=False)
-            # the worker beats while it waits for the runs (every wait bounded: a lost parent or a stuck
-            # worker is a stall, and the figures are then drawn here)
-            self._job = start_isolated(_draw_in_worker, reader, self._writer, robot)
-            reader.close()
-
-    def draw(self, scenarios: tuple[str, ...], conserve_energy: frozenset[str], trajs: dict[str, dict[str, Any]], notes: list[str]) -> None:
-        """Send the runs to draw (see :class:`PlotInputs`; ``notes`` so far, e.g. runs without a trajectory)."""
-        robot = self._robot
-        self._payload = (PlotInputs(tuple(scenarios), frozenset(conserve_energy), lambda: (robot, "")), trajs, list(notes))
-        if self._job is not None:
-            try:
-                self._writer.send((tuple(scenarios), frozenset(conserve_energy), trajs, list(notes)))
-            except OSError:  # the worker has already ended: result() says why
-                pass
-            self._writer.close()
-
-    def result(self) -> tuple[list[Figure], list[str]]:
-        """``(figures, notes)``; the worker's exception is raised here."""
-        if self._payload is None:
-            raise RuntimeError("FigureWorker.result() before draw()")
-        if self._job is not None:
-            from xval.harness.isolation import EngineFailed
-
-            try:
-                return self._job.result()  # type: ignore[no-any-return]
-            except EngineFailed:  # the worker died (a native crash in the plotting): drawn here, as without it
-                pass
-        inputs, trajs, notes = self._payload
-        notes = list(notes)
-        return figures(inputs, trajs, notes), notes
-
-    def cancel(self) -> None:
-        """Stop the worker if it still runs."""
-        if self._job is not None:
-            self._job.cancel()
-            self._writer.close()
-
-
-def _draw_in_worker(reader: Any, writer: Any, robot: Any) -> tuple[list[Figure], list[str]]:
-    """The worker side of :class:`FigureWorker`: import the plotting libraries, wait for the runs, draw."""
-    writer.close()  # the parent's end: EOF here when the parent is gone
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.backends.backend_agg  # noqa: F401
-    import matplotlib.figure  # noqa: F401
-    import mpl_toolkits.mplot3d  # noqa: F401
-
-    import xval.harness.metrics  # noqa: F401
-    import xval.symbolic.kinematics  # noqa: F401
-
-    from xval.harness.isolation import heartbeat
-
-    while not reader.poll(10.0):
-        heartbeat()
-    scenarios, conserve, trajs, notes = reader.recv()
-    # matplotlib allocates ~10^5 short-lived objects per figure; the cyclic GC would
-    # rescan the inherited heap (sympy, the runs) at every full collection, ~0.15 s each.
-    # This process ends after the figures, so its garbage is never collected.
-    gc.disable()
-    return figures(PlotInputs(scenarios, conserve, lambda: (robot, "")), trajs, notes), notes
 
 
 def _identification(run_dir: Path) -> str:

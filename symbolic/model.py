@@ -151,15 +151,18 @@ class CompiledModel(BatchMethods):
         entry's own ``F`` and ``M`` (:func:`xval.symbolic.codegen.linearization_function`),
         built on the first call in a process and kept; its build time is
         recorded as ``meta["timings_s"]["linearization_build"]``.  Nothing of
-        it is compiled, so a cold build never pays for it.
+        it is compiled, so a cold build never pays for it.  The result is
+        remembered in the cache (:mod:`xval.symbolic.linearization_memo`;
+        ``meta["linearization_cached"]`` says whether this call read it).
         """
+        from xval.symbolic.linearization_memo import remembered_linearization
+
         p = np.ascontiguousarray(self.a if a is None else a, dtype=np.float64)
         if p.shape != (self.n_base,):
             raise ValueError(f"linearization: a must have shape ({self.n_base},); got {p.shape}")
-        A, B = self._linearization_fn()(p)
-        B = np.asarray(B, dtype=np.float64)
+        A, B, self.meta["linearization_cached"] = remembered_linearization(self.key, self.meta["op"], self.actuated, p, lambda p: self._linearization_fn()(p))
         # as every entry point returns an (rows, 1) output: a vector (one actuated joint)
-        return np.asarray(A, dtype=np.float64), B.ravel() if B.shape[1] == 1 else B
+        return A, B.ravel() if B.shape[1] == 1 else B
 
     def _deferred(self) -> Any:
         """The evaluator of the functions compiled on first use (``meta["deferred"]``).
