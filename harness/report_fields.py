@@ -1,6 +1,6 @@
 """How a report field declares its role: a metric with a direction, volatile, or descriptive.
 
-Used in :mod:`xval.harness.report_schema` as field defaults, e.g.
+Used in :mod:`xval.harness.report_schema` and :mod:`xval.harness.report_setup` as field defaults, e.g.
 ``lockstep_gap_rad: float | None = lower()``; read by :mod:`xval.harness.baseline`
 (metrics) and :mod:`xval.harness.report_codec` (volatile fields).
 """

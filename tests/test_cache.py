@@ -180,8 +180,10 @@ def test_two_processes_derive_the_same_fresh_description(tmp_path):
     assert results[0]["key"] == results[1]["key"]
     assert results[0]["fingerprint"] == results[1]["fingerprint"]
     root = tmp_path / "cache"
-    entries = [p for p in root.iterdir() if not p.name.startswith(".")]
+    # besides the entries, the cache holds the remembered linearizations (symbolic.linearization_memo): only whole files
+    entries = [p for p in root.iterdir() if not p.name.startswith(".") and p.name != "linearizations"]
     assert [p.name for p in entries] == [results[0]["key"]]
+    assert all(p.suffix == ".npz" and not p.name.startswith(".") for p in (root / "linearizations").glob("*"))
     assert verify(entries[0])
     assert [p.name for p in root.iterdir() if p.name.startswith((".build-", ".trash-"))] == []
     # a third load is a hit

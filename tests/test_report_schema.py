@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from xval.harness import report_schema as rs
+from xval.harness import report_setup
 from xval.harness.baseline import compare_to_baseline, load_baseline
 from xval.harness.page import to_html
 from xval.harness.report_codec import hints
@@ -96,7 +97,7 @@ def test_bad_reports_name_the_field(tmp_path):
 
 
 def _schema_classes() -> list[type]:
-    return [c for _, c in inspect.getmembers(rs, inspect.isclass) if dataclasses.is_dataclass(c) and c.__module__ == rs.__name__ and c is not rs.Metric]
+    return [c for _, c in inspect.getmembers(rs, inspect.isclass) if dataclasses.is_dataclass(c) and c.__module__ in (rs.__name__, report_setup.__name__) and c is not rs.Metric]
 
 
 def _mentions_number(tp) -> bool:

@@ -24,16 +24,15 @@ adapter when a URDF (or an MJCF without one) gives none:
 angular velocity, body frame)``.
 
 MuJoCo's warnings ("Nan, Inf or huge value in QACC ...") go through a user
-warning handler installed on import: each is kept by the engine whose call
-raised it and listed in its ``info()["warnings"]`` (so in the run's report),
-instead of being printed and appended to ``MUJOCO_LOG.TXT`` in the current
-directory.  A warning outside any engine's call goes to this module's logger.
+warning handler installed on import (:mod:`xval.harness.engines.mujoco_warnings`):
+each is kept by the engine whose call raised it and listed in its
+``info()["warnings"]`` (so in the run's report), instead of being printed and
+appended to ``MUJOCO_LOG.TXT`` in the current directory.  A warning outside any
+engine's call goes to this module's logger.
 """
 
 from __future__ import annotations
 
-import logging
-import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -57,6 +56,7 @@ from xval.harness.engines.base import (
     source_links,
 )
 from xval.harness.engines.mujoco_import import compile_model
+from xval.harness.engines.mujoco_warnings import Collecting
 from xval.symbolic.description import RobotDescription
 from xval.symbolic.errors import DescriptionError
 
@@ -69,41 +69,6 @@ INTEGRATORS: dict[str, int] = {
 _JOINT_TYPE = {"revolute": int(mujoco.mjtJoint.mjJNT_HINGE), "prismatic": int(mujoco.mjtJoint.mjJNT_SLIDE)}
 _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 _DEFAULT_TIMESTEP = 0.002
-#: Warnings one engine keeps (MuJoCo warns once per kind until a reset, so a run holds a few).
-MAX_WARNINGS = 100
-
-_LOG = logging.getLogger(__name__)
-_SINK = threading.local()  # .current: the list of the engine whose MuJoCo call is running
-
-
-def _on_warning(msg: str) -> None:
-    """MuJoCo's user warning handler: the message to the running engine, else to the logger."""
-    sink = getattr(_SINK, "current", None)
-    if sink is None:
-        _LOG.warning("MuJoCo: %s", msg)
-    elif len(sink) < MAX_WARNINGS:
-        sink.append(str(msg))
-
-
-# Without a handler MuJoCo prints each warning and appends it to MUJOCO_LOG.TXT
-# in the current directory (mju_writeLog); with one it does neither.
-mujoco.set_mju_user_warning(_on_warning)
-
-
-class _Collecting:
-    """Context: MuJoCo warnings raised inside go to ``sink`` (this thread only)."""
-
-    __slots__ = ("sink", "prev")
-
-    def __init__(self, sink: list[str]) -> None:
-        self.sink = sink
-
-    def __enter__(self) -> None:
-        self.prev = getattr(_SINK, "current", None)
-        _SINK.current = self.sink
-
-    def __exit__(self, *exc: object) -> None:
-        _SINK.current = self.prev
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:
@@ -141,7 +106,7 @@ class MujocoEngine(EngineBase):
     ) -> None:
         self._init_common(desc, timestep, integrator, model_path)
         self.warnings: list[str] = []  # MuJoCo's warnings raised by this engine's calls, in order
-        self._collect = _Collecting(self.warnings)
+        self._collect = Collecting(self.warnings)
         imported = compile_model(self.model_path, desc, self._collect, self._set_default)
         self.model, self.compiler, self._root_body = imported.model, imported.compiler, imported.root_body
         m = self.model
