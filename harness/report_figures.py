@@ -1,29 +1,41 @@
-"""The plots of a comparison: drawn scenario by scenario, put in one order at the end.
+"""The plots of a comparison as a list of drawing tasks, each drawn as soon as its runs exist.
 
 A scenario's own figures (its joint angles, its energy drift when it is
 expected to conserve energy, and for the first scenario the 3-D snapshot of
-its reference run) need only that scenario's runs: :func:`scenario_figures`
-draws them as soon as it ends (:class:`xval.harness.figure_worker.FigureWorker`
-does, while the next scenario runs).  :func:`all_figures` then draws the
-figures over every scenario and puts everything in the report's order.
-:func:`figures` does both in one call; either way the bytes are the same.
+its reference run) need only that scenario's runs (:func:`scenario_tasks`);
+the error and energy-residual figures need every scenario's
+(:func:`overall_tasks`).  :func:`draw` draws one task; :func:`in_order` puts
+the drawn figures in the report's order.  The tasks are independent, so
+:class:`xval.harness.figure_worker.FigureWorker` shares them between workers
+and draws a scenario's while the next one runs; :func:`figures` draws them
+all here.  Either way the bytes are the same.
 """
 
 from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from xval.harness import plots
 
-__all__ = ["Figure", "PlotInputs", "ScenarioFigures", "all_figures", "figures", "plotting", "scenario_figures"]
+__all__ = ["Drawn", "Figure", "PlotInputs", "Task", "draw", "figures", "in_order", "overall_tasks", "plotting", "scenario_tasks"]
 
 #: One figure: ``(file name, PNG bytes, caption, section)``.
 Figure = tuple[str, bytes, str, str]
+
+#: One drawing task: ``(kind, scenario)``; kind ``angles``, ``drift``, ``snapshot``, ``errors`` or ``residuals``
+#: (the last two over every scenario, with scenario ``""``).
+Task = tuple[str, str]
+
+#: A drawn task: its figure (``None``: left out) and the notes on what was left out and why.
+Drawn = tuple[Figure | None, list[str]]
+
+#: The report's order of the kinds (the snapshot, of the first scenario only, last).
+ORDER = ("angles", "errors", "residuals", "drift", "snapshot")
 
 
 @dataclass(frozen=True)
@@ -46,16 +58,6 @@ class PlotInputs:
     robot: Callable[[], tuple[Any, str]]
 
 
-@dataclass
-class ScenarioFigures:
-    """One scenario's own figures (``None``: not drawn) and the notes on what was left out."""
-
-    angles: Figure | None = None
-    drift: Figure | None = None
-    snapshot: Figure | None = None
-    notes: list[str] = field(default_factory=list)
-
-
 @contextlib.contextmanager
 def plotting() -> Iterator[None]:
     """Matplotlib's Agg backend and the report's style; a diverged run's NaN/inf arithmetic is expected, not warned of."""
@@ -67,52 +69,68 @@ def plotting() -> Iterator[None]:
         yield
 
 
-def scenario_figures(inputs: PlotInputs, scenario: str, runs: Mapping[str, Any]) -> ScenarioFigures:
-    """The figures of ``scenario`` that need only its runs (trajectories by simulator); call inside :func:`plotting`."""
-    out = ScenarioFigures()
+def scenario_tasks(inputs: PlotInputs, scenario: str, runs: Mapping[str, Any]) -> list[Task]:
+    """The tasks that need only ``scenario``'s runs (its trajectories by simulator)."""
+    tasks: list[Task] = []
     if runs:
-        out.angles = (f"joint_angles_{scenario}.png", plots.png(plots.joint_angles(scenario, dict(runs))), f"{scenario}: first and last joint against time", "time")
+        tasks.append(("angles", scenario))
         if scenario in inputs.conserve_energy:
-            out.drift = (f"energy_drift_{scenario}.png", plots.png(plots.drift(scenario, dict(runs))), f"{scenario}: energy drift H(t) − H(0)", "energy")
+            tasks.append(("drift", scenario))
     if inputs.scenarios and scenario == inputs.scenarios[0]:
-        ref = runs.get("reference")
-        if ref is None:
-            out.notes.append(f"3-D snapshot skipped: no reference trajectory of {scenario}")
-            return out
-        desc, why = inputs.robot()
-        if desc is None:
-            out.notes.append(f"3-D snapshot skipped: {why}")
-            return out
-        try:
-            out.snapshot = (f"snapshot_3d_{scenario}.png", plots.png(plots.snapshot(desc, ref, scenario)), f"3-D snapshot of the reference {scenario} run", "snapshot")
-        except Exception as exc:
-            out.notes.append(f"3-D snapshot skipped: {type(exc).__name__}: {exc}")
-    return out
+        tasks.append(("snapshot", scenario))
+    return tasks
 
 
-def all_figures(inputs: PlotInputs, trajs: Mapping[str, Mapping[str, Any]], parts: Mapping[str, ScenarioFigures], notes: list[str]) -> list[Figure]:
-    """Every plot in the report's order, from each scenario's :func:`scenario_figures` (``parts``) and the figures over all scenarios.
+def overall_tasks(trajs: Mapping[str, Mapping[str, Any]]) -> list[Task]:
+    """The tasks over every scenario's runs (none when no scenario has a run)."""
+    return [("errors", ""), ("residuals", "")] if any(trajs.values()) else []
 
-    ``notes`` gets what was left out and why; call inside :func:`plotting`.
-    """
+
+def draw(inputs: PlotInputs, task: Task, trajs: Mapping[str, Mapping[str, Any]]) -> Drawn:
+    """Draw one task from the trajectories (by scenario, then simulator); call inside :func:`plotting`."""
+    kind, scen = task
+    if kind == "angles":
+        return (f"joint_angles_{scen}.png", plots.png(plots.joint_angles(scen, dict(trajs[scen]))), f"{scen}: first and last joint against time", "time"), []
+    if kind == "drift":
+        return (f"energy_drift_{scen}.png", plots.png(plots.drift(scen, dict(trajs[scen]))), f"{scen}: energy drift H(t) − H(0)", "energy"), []
     with_runs = {s: dict(r) for s, r in trajs.items() if r}
-    figs: list[Figure] = [parts[s].angles for s in with_runs if parts[s].angles is not None]  # type: ignore[misc]
-    if with_runs:
-        figs.append(("error_vs_reference.png", plots.png(plots.errors(with_runs)), "max over joints of |q − q_ref| against time", "error"))
-        figs.append(("energy_residual.png", plots.png(plots.residuals(with_runs, inputs.robot()[0])), "energy-balance residual |ΔH − W + W_d|", "energy"))
-    figs += [parts[s].drift for s in with_runs if parts[s].drift is not None]  # type: ignore[misc]
-    first = inputs.scenarios[0] if inputs.scenarios else None
-    if first is None or first not in parts:
+    if kind == "errors":
+        return ("error_vs_reference.png", plots.png(plots.errors(with_runs)), "max over joints of |q − q_ref| against time", "error"), []
+    if kind == "residuals":
+        return ("energy_residual.png", plots.png(plots.residuals(with_runs, inputs.robot()[0])), "energy-balance residual |ΔH − W + W_d|", "energy"), []
+    if kind != "snapshot":
+        raise ValueError(f"unknown figure task {task!r}")
+    ref = trajs.get(scen, {}).get("reference")
+    if ref is None:
+        return None, [f"3-D snapshot skipped: no reference trajectory of {scen}"]
+    desc, why = inputs.robot()
+    if desc is None:
+        return None, [f"3-D snapshot skipped: {why}"]
+    try:
+        return (f"snapshot_3d_{scen}.png", plots.png(plots.snapshot(desc, ref, scen)), f"3-D snapshot of the reference {scen} run", "snapshot"), []
+    except Exception as exc:
+        return None, [f"3-D snapshot skipped: {type(exc).__name__}: {exc}"]
+
+
+def in_order(inputs: PlotInputs, trajs: Mapping[str, Mapping[str, Any]], drawn: Mapping[Task, Drawn], notes: list[str]) -> list[Figure]:
+    """The drawn figures in the report's order; ``notes`` gets the tasks' notes (and a snapshot left out for want of a scenario)."""
+    if not inputs.scenarios or inputs.scenarios[0] not in trajs:
+        first = inputs.scenarios[0] if inputs.scenarios else None
         notes.append(f"3-D snapshot skipped: no reference trajectory of {first or 'any scenario'}")
-    else:
-        notes += parts[first].notes
-        if parts[first].snapshot is not None:
-            figs.append(parts[first].snapshot)  # type: ignore[arg-type]
+    order = {kind: i for i, kind in enumerate(ORDER)}
+    scen_index = {s: i for i, s in enumerate(trajs)}
+    figs: list[Figure] = []
+    for task in sorted(drawn, key=lambda t: (order[t[0]], scen_index.get(t[1], -1))):
+        fig, task_notes = drawn[task]
+        notes += task_notes
+        if fig is not None:
+            figs.append(fig)
     return figs
 
 
 def figures(inputs: PlotInputs, trajs: Mapping[str, Mapping[str, Any]], notes: list[str]) -> list[Figure]:
     """Every plot of a comparison (``notes`` gets what was left out and why); drawing twice gives the same bytes."""
+    tasks = [t for s, runs in trajs.items() for t in scenario_tasks(inputs, s, runs)] + overall_tasks(trajs)
     with plotting():
-        parts = {s: scenario_figures(inputs, s, r) for s, r in trajs.items()}
-        return all_figures(inputs, trajs, parts, notes)
+        drawn = {t: draw(inputs, t, trajs) for t in tasks}
+    return in_order(inputs, trajs, drawn, notes)
