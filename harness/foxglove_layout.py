@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import foxglove.layouts as fl
@@ -34,7 +35,7 @@ from mcap.reader import make_reader
 from xval.harness.atomic import write_text
 from xval.harness.mcap_scene import TWIN_PREFIX, simulator_colour, simulator_label
 
-__all__ = ["LAYOUT_SUFFIX", "layout_for", "layout_from_mcap", "layout_path", "write_layout"]
+__all__ = ["LAYOUT_SUFFIX", "layout_for", "layout_from_mcap", "layout_of_log", "layout_path", "write_layout"]
 
 #: Suffix of the layout file that replaces ``.mcap`` in the log's name.
 LAYOUT_SUFFIX = ".foxglove-layout.json"
@@ -168,18 +169,50 @@ def layout_from_mcap(path: str | os.PathLike[str]) -> dict[str, Any]:
         for m in reader.iter_metadata():
             if m.name == _HEADER_RECORD:
                 header = dict(m.metadata)
-        reference = header.get("reference", "reference")
-        joints = json.loads(header.get("joints", "[]"))
-        tf = [t for t in topics if t.endswith("/tf")]
-        reach = 1.0
-        if tf:
-            first = f"/{reference}/tf" if f"/{reference}/tf" in topics else tf[0]
-            for _s, _c, msg in reader.iter_messages(topics=[first]):
-                reach = _reach(msg.data)
-                break
+
+        def first_message(topic: str) -> bytes | None:
+            for _s, _c, msg in reader.iter_messages(topics=[topic]):
+                return bytes(msg.data)
+            return None
+
+        return _layout(topics, header, first_message)
+
+
+def layout_of_log(channels: list[tuple[str, str]], header: dict[str, str], messages: list[tuple[int, str, bytes]]) -> dict[str, Any]:
+    """The layout :func:`layout_from_mcap` reads from the file a log is written to, from the log itself.
+
+    Parameters
+    ----------
+    channels : list of (topic, schema name)
+        In the file's channel order (:class:`xval.harness.mcap_write.ScenarioLog`).
+    header : dict of str to str
+        The ``xval.simulators`` record.
+    messages : list of (log time ns, topic, JSON bytes)
+        Sorted by log time, as the file holds them.
+    """
+    def first_message(topic: str) -> bytes | None:
+        return next((data for _ns, t, data in messages if t == topic), None)
+
+    return _layout(dict(channels), header, first_message)
+
+
+def _layout(topics: dict[str, str], header: dict[str, str], first_message: Callable[[str], bytes | None]) -> dict[str, Any]:
+    """The layout of a log's topics (by topic: schema name) and ``xval.simulators`` record; ``first_message(topic)`` reads its data."""
+    reference = header.get("reference", "reference")
+    joints = json.loads(header.get("joints", "[]"))
+    tf = [t for t in topics if t.endswith("/tf")]
+    reach = 1.0
+    if tf:
+        data = first_message(f"/{reference}/tf" if f"/{reference}/tf" in topics else tf[0])
+        if data is not None:
+            reach = _reach(data)
     return layout_for(topics, joints, reference, reach_m=reach)
 
 
-def write_layout(mcap: str | os.PathLike[str]) -> Path:
-    """Write the layout of the log ``mcap`` next to it, atomically; returns its path."""
-    return write_text(layout_path(mcap), json.dumps(layout_from_mcap(mcap), indent=1, ensure_ascii=False) + "\n")
+def write_layout(mcap: str | os.PathLike[str], layout: dict[str, Any] | None = None) -> Path:
+    """Write the layout of the log ``mcap`` next to it, atomically; returns its path.
+
+    ``layout``: the log's layout when the caller has it (:func:`layout_of_log`), else it is read from the file.
+    """
+    layout = layout_from_mcap(mcap) if layout is None else layout
+    return write_text(layout_path(mcap), json.dumps(layout, indent=1, ensure_ascii=False) + "\n")

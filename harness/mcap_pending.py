@@ -126,9 +126,9 @@ def _worker(reader: Any, writer: Any, scenario: str, runs: list[RunResult], desc
     with atomic_open(path, "wb") as f:
         f.write(buf.getbuffer())
     if layout:
-        from xval.harness.foxglove_layout import write_layout
+        from xval.harness.foxglove_layout import layout_of_log, write_layout
 
-        write_layout(path)
+        write_layout(path, layout_of_log(log.channels, log.header, log.messages))
     if run_folder is not None:
         write_run_files(run_folder, runs, desc)
     return path

@@ -223,9 +223,9 @@ def write_scenario_mcap(
         if gc_was_enabled:
             gc.enable()
     if layout:
-        from xval.harness.foxglove_layout import write_layout
+        from xval.harness.foxglove_layout import layout_of_log, write_layout
 
-        write_layout(final)
+        write_layout(final, layout_of_log(log.channels, log.header, log.messages))
     return final
 
 

@@ -263,3 +263,27 @@ def test_compare_writes_a_layout_next_to_every_log(tmp_path):
         assert _plot_paths(layout)
         for p in _plot_paths(layout):
             _resolve(p, channels, first)
+
+
+@pytest.mark.parametrize("kept", [("reference", "mujoco", "dart", "lockstep-mujoco", "bullet"), ("mujoco", "dart"), ("bullet",)])
+def test_the_layout_from_the_log_is_the_one_read_back_from_its_file(tmp_path, desc, kept):
+    """The writers make the layout from the log in memory; reading the written file gives the same one."""
+    from xval.harness.foxglove_layout import layout_from_mcap, layout_of_log
+    from xval.harness.mcap_write import scenario_log
+
+    runs = [r for r in _runs(desc) if r.simulator in kept]
+    path = mcap_log.write_scenario_mcap(tmp_path / "lq.mcap", "lq", runs, desc, layout=True)
+    log = scenario_log("lq", runs, desc)
+    from_file = layout_from_mcap(path)
+    assert layout_of_log(log.channels, log.header, log.messages) == from_file
+    assert json.loads(layout_path(path).read_text()) == from_file
+    tf = [t for t, _ in log.channels if t.endswith("/tf")]
+    if tf:  # the 3-D view is framed by the first tf message's reach: the log's own message is the one read
+        first = "/reference/tf" if "/reference/tf" in tf else tf[0]
+        k = next(i for i, m in enumerate(log.messages) if m[1] == first)
+        msg = json.loads(log.messages[k][2])
+        for tr in msg["transforms"]:
+            tr["translation"] = {a: 3.0 * v for a, v in tr["translation"].items()}
+        moved = list(log.messages)
+        moved[k] = (moved[k][0], first, json.dumps(msg).encode())
+        assert layout_of_log(log.channels, log.header, moved) != from_file
