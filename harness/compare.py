@@ -33,8 +33,8 @@ from xval.harness.report_schema import Report, SimulatorEntry, StaticEngine, Tol
 from xval.harness.results import RunResult
 from xval.harness.run_files import write_run_files
 from xval.harness.scenarios import Scenario
-from xval.harness.simulate import PendingRun, RunConfig, max_gap, start_engine
-from xval.harness.reference_runs import REF_ATOL, REF_RTOL, run_cvodes, run_reference
+from xval.harness.reference_worker import ReferenceRuns
+from xval.harness.simulate import PendingRun, RunConfig, start_engine
 from xval.symbolic.errors import DescriptionError, XvalError
 from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
@@ -143,17 +143,22 @@ def _run_compare(opts: CompareOptions, workers: Workers) -> Report:
     ref_extra: dict[str, dict[str, Any]] = {}
     engines = [e for e in opts.simulators if e != "reference"]
     t = time.perf_counter()
-    # what the reference imports, imported before the engine workers start: a
-    # Ctrl-C while they run then lands in this process's own loop, never
-    # inside an import (which would turn it into an ImportError)
-    import casadi  # noqa: F401
-    import scipy.integrate  # noqa: F401
+    # the reference runs and their checks: overlapped, in one worker forked now, which imports
+    # scipy's integrators there while this process imports the engines (harness.reference_worker)
+    refs = workers.start(lambda: ReferenceRuns(model, controller, scen, ref_cfg, checks="reference" in opts.simulators, worker=opts.overlap),
+                         ReferenceRuns.cancel)
+    if not opts.overlap:
+        # what the reference imports, imported before the engine workers start: a
+        # Ctrl-C while they run then lands in this process's own loop, never
+        # inside an import (which would turn it into an ImportError)
+        import casadi  # noqa: F401
+        import scipy.integrate  # noqa: F401
     gc.freeze()  # the model and these modules, as in run_compare (unfrozen there at the end)
 
     scenario_names = tuple(dict.fromkeys(s.name for s in scen))
     conserve = frozenset(s.name for s in scen if s.expect == "conserve-energy")
     for s in scen:
-        done = _simulate(opts, workers, aside, engines, desc, model, controller, s, cfg, ref_cfg, runs, ref_extra)
+        done = _simulate(opts, workers, aside, engines, desc, model, controller, s, cfg, refs, runs, ref_extra)
         for e, r in zip(engines, done):
             runs[s.name][e] = r
             if r.status in ("ok", "diverged", "failed") and r.info:
@@ -200,9 +205,9 @@ def _run_compare(opts: CompareOptions, workers: Workers) -> Report:
 
 
 def _simulate(opts: CompareOptions, workers: Workers, aside: Overlapped, engines: list[str], desc, model, controller: LQController | None,
-              s: Scenario, cfg: RunConfig, ref_cfg: RunConfig, runs: dict[str, dict[str, RunResult]],
+              s: Scenario, cfg: RunConfig, refs: ReferenceRuns, runs: dict[str, dict[str, RunResult]],
               ref_extra: dict[str, dict[str, Any]]) -> list[RunResult]:
-    """One scenario: the engines side by side in their workers while this process integrates the reference.
+    """One scenario: the engines side by side in their workers, beside the reference's (``refs``).
 
     Records the reference run in ``runs`` (and its convergence and CVODES gaps
     in ``ref_extra``) and returns the engines' runs, in ``engines``' order;
@@ -217,12 +222,9 @@ def _simulate(opts: CompareOptions, workers: Workers, aside: Overlapped, engines
             # the engines are imported now: its worker inherits them
             aside.static = workers.start(lambda: start_static_check(opts.robot, engines, opts.static_states), lambda job: job.cancel())
         opts.progress(f"{s.name}: reference")
-        ref = run_reference(model, controller, s, ref_cfg)
-        runs[s.name]["reference"] = ref
-        if "reference" in opts.simulators and ref.status == "ok":
-            tight = run_reference(model, controller, s, ref_cfg, rtol=REF_RTOL / 10, atol=REF_ATOL / 10, name="reference-tight", dissipated_work=False)  # feeds only max_gap: no W_d
-            cv = run_cvodes(model, controller, s, ref_cfg)
-            ref_extra[s.name] = {"convergence_rad": max_gap(ref, tight), "cvodes_gap_rad": max_gap(ref, cv), "cvodes_wall_s": cv.wall_s}
+        runs[s.name]["reference"], extra = refs.get(s)  # run here meanwhile when it has no worker
+        if extra is not None:
+            ref_extra[s.name] = extra
         done = []
         for p in pending:
             opts.progress(f"{s.name}: {p.engine_name}")

@@ -1,8 +1,9 @@
 """The worker processes of one ``xval compare`` run, and how a Ctrl-C stops them.
 
 A comparison forks workers: one per engine run, and, overlapped
-(:attr:`xval.harness.compare.CompareOptions.overlap`), one drawing the plots,
-one per scenario's MCAP log and one for the static check.  :class:`Workers`
+(:attr:`xval.harness.compare.CompareOptions.overlap`), one for the reference
+runs (:mod:`xval.harness.reference_worker`), one drawing the plots, one per
+scenario's MCAP log and one for the static check.  :class:`Workers`
 starts each and records how to stop it as one step that a Ctrl-C cannot cut in
 two (:meth:`xval.harness.interrupts.SigintLatch.deferred`): every worker
 starts with SIGINT blocked, so the parent alone is interrupted, and

@@ -122,6 +122,15 @@ def heartbeat() -> None:
         conn.send(("beat",))
 
 
+def send_part(obj: Any) -> None:
+    """Send one partial result of the job to the parent (:meth:`IsolatedJob.next_part`); outside a worker, an error."""
+    conn = _worker["conn"]
+    if conn is None:
+        raise RuntimeError("send_part() outside a worker: a job run in-process has no parent to send to")
+    conn.send(("part", obj))
+    _worker["last"] = time.monotonic()  # a part is progress: the next heartbeat can wait
+
+
 def preload_engine(name: str) -> None:
     """Import an engine's adapter in this process, so that every worker inherits it (errors are left to the job)."""
     try:
@@ -270,6 +279,9 @@ class IsolatedJob:
         _flush()  # else the worker would inherit, and could print again, what is still buffered
         self._proc = ctx.Process(target=_child, args=(child_conn, fn, args, kwargs), name="xval-engine")
         self.start = time.monotonic()
+        self._last_beat = self.start
+        self._parts: list[Any] = []  # sent with send_part, read by result() before next_part() asked
+        self._final: tuple[Any, ...] | None = None  # the worker's last message, once read
         # Objects that exist now are left out of the worker's garbage collections,
         # so that it does not touch (and copy) every page it inherited.
         gc.freeze()
@@ -279,39 +291,73 @@ class IsolatedJob:
             gc.unfreeze()
         child_conn.close()  # the worker's end: EOF here when it dies
 
-    def result(self) -> Any:
-        """Wait for the job and return its result (see :func:`run_isolated` for what it raises)."""
-        if self._inline is not None:
-            return self._fn(*self._args, **self._kwargs)
+    def _next(self) -> tuple[Any, ...]:
+        """The worker's next message other than a heartbeat, waiting within the job's clocks.
+
+        Raises :class:`EngineFailed` when the worker dies (it is reaped),
+        overruns its budget or hangs (it is killed).
+        """
         proc, conn, start, stall, timeout_s = self._proc, self._conn, self.start, self.stall, self.timeout_s
         deadline = None if timeout_s is None else start + float(timeout_s) + GRACE_S
-        last_beat = start
-        msg: tuple[Any, ...] | None = None
+        while True:
+            # first what the worker already sent (heartbeats queue up while
+            # another job is being waited for), then the clocks
+            while conn.poll(0):
+                try:
+                    got = conn.recv()
+                except (EOFError, OSError):  # the worker died without a result
+                    proc.join()
+                    raise EngineFailed(_death(proc.exitcode, time.monotonic() - start)) from None
+                if got[0] != "beat":
+                    self._last_beat = time.monotonic()
+                    return got  # type: ignore[no-any-return]
+                self._last_beat = time.monotonic()
+            now = time.monotonic()
+            if deadline is not None and now >= deadline:
+                _kill(proc)
+                raise EngineFailed(Failure("timeout", f"timeout: exceeded --timeout {timeout_s:g} s of wall time; the engine process was stopped", time.monotonic() - start))
+            if now - self._last_beat >= stall:
+                _kill(proc)
+                raise EngineFailed(Failure("hung", f"hung: no progress for {stall:g} s; the engine process was stopped", time.monotonic() - start))
+            wait = min(x for x in (0.25, (deadline or now + 1.0) - now, self._last_beat + stall - now))
+            conn.poll(max(wait, 0.0))
+
+    def next_part(self) -> Any:
+        """Wait for the next object the worker sent with :func:`send_part`, in order.
+
+        Raises what :meth:`result` raises when the job ends, fails or is
+        interrupted before sending another part (the worker is not left
+        running), and ``RuntimeError`` when it returned without one.
+        """
+        if self._parts:
+            return self._parts.pop(0)
+        if self._final is None:
+            try:
+                msg = self._next()
+            except BaseException:  # KeyboardInterrupt included: never leave a worker behind
+                _kill(self._proc)
+                self._conn.close()
+                raise
+            if msg[0] == "part":
+                return msg[1]
+            self._final = msg
+        self.result()  # raises the job's failure or exception
+        raise RuntimeError("the job returned without sending another part")
+
+    def result(self) -> Any:
+        """Wait for the job and return its result (see :func:`run_isolated` for what it raises); parts not yet read are kept for :meth:`next_part`."""
+        if self._inline is not None:
+            return self._fn(*self._args, **self._kwargs)
+        proc, conn = self._proc, self._conn
+        msg = self._final
         try:
             while msg is None:
-                # first what the worker already sent (heartbeats queue up while
-                # another job is being waited for), then the clocks
-                while msg is None and conn.poll(0):
-                    try:
-                        got = conn.recv()
-                    except (EOFError, OSError):  # the worker died without a result
-                        proc.join()
-                        raise EngineFailed(_death(proc.exitcode, time.monotonic() - start)) from None
-                    if got[0] == "beat":
-                        last_beat = time.monotonic()
-                    else:
-                        msg = got
-                if msg is not None:
-                    break
-                now = time.monotonic()
-                if deadline is not None and now >= deadline:
-                    _kill(proc)
-                    raise EngineFailed(Failure("timeout", f"timeout: exceeded --timeout {timeout_s:g} s of wall time; the engine process was stopped", time.monotonic() - start))
-                if now - last_beat >= stall:
-                    _kill(proc)
-                    raise EngineFailed(Failure("hung", f"hung: no progress for {stall:g} s; the engine process was stopped", time.monotonic() - start))
-                wait = min(x for x in (0.25, (deadline or now + 1.0) - now, last_beat + stall - now))
-                conn.poll(max(wait, 0.0))
+                got = self._next()
+                if got[0] == "part":
+                    self._parts.append(got[1])
+                else:
+                    msg = got
+            self._final = msg
             proc.join()
         except BaseException:  # KeyboardInterrupt included: never leave a worker behind
             _kill(proc)
