@@ -130,6 +130,23 @@ def test_pending_mcap_writes_the_bytes_write_scenario_mcap_writes(tmp_path):
     assert serial.read_bytes() == (tmp_path / "b.mcap").read_bytes()
 
 
+def test_a_killed_mcap_worker_costs_only_time(tmp_path):
+    # the worker dies (a native crash) before the file is written: the same bytes and layout are written here
+    import os
+    import signal
+
+    from xval.harness.foxglove_layout import layout_path
+
+    runs, desc = _runs()
+    serial = write_scenario_mcap(tmp_path / "a.mcap", "lq", runs, desc, metadata={"k": "v"}, attachments={}, layout=True)
+    pending = PendingMcap("lq", runs, desc, attach=False)
+    os.kill(pending._job._proc.pid, signal.SIGKILL)
+    pending.submit(tmp_path / "b.mcap", metadata={"k": "v"}, attachments={}, layout=True)
+    assert pending.result() == tmp_path / "b.mcap"
+    assert serial.read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    assert layout_path(serial).read_bytes() == layout_path(tmp_path / "b.mcap").read_bytes()
+
+
 def test_pending_mcap_raises_what_write_scenario_mcap_raises(tmp_path):
     runs, desc = _runs()
     twice = runs + [runs[1]]  # two runs on the same topics
