@@ -21,6 +21,7 @@ Location: ``$XVAL_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/xval``, else
 from __future__ import annotations
 
 import errno
+import functools
 import hashlib
 import json
 import os
@@ -33,6 +34,11 @@ from typing import Any
 
 from xval.symbolic.errors import CacheUnwritable
 
+#: The folders beside the entries that hold what is remembered between runs, by module:
+#: ``(A, B)`` of an entry (symbolic.linearization_memo) and checked description TOMLs (symbolic.description_memo).
+LINEARIZATIONS = "linearizations"
+DESCRIPTIONS = "descriptions"
+SIDE_STORES = (LINEARIZATIONS, DESCRIPTIONS)
 MANIFEST = "manifest.json"
 KEY_FILE = "key.json"
 
@@ -67,6 +73,15 @@ def key_material(path: Path, **settings: str) -> dict[str, str]:
     except OSError:
         digest = "unreadable:" + hashlib.sha256(str(path).encode()).hexdigest()
     return {"description_sha256": digest, **{k: str(v) for k, v in settings.items()}}
+
+
+@functools.lru_cache(maxsize=1)
+def source_digest() -> str:
+    """SHA-256 of the symbolic package's own source: a changed derivation never reuses an old entry (read once per process)."""
+    h = hashlib.sha256()
+    for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def key_of(material: dict[str, str]) -> str:

@@ -356,7 +356,15 @@ def parse_description(text: str, path: str = "<string>") -> RobotDescription:
 
 
 def _parse_toml(text: str, path: str) -> RobotDescription:
-    """:func:`parse_description` without the copy (a raised error is never kept)."""
+    """:func:`parse_description` without the copy (a raised error is never kept); remembered in the cache
+    (:mod:`xval.symbolic.description_memo`)."""
+    from xval.symbolic.description_memo import remembered_description
+
+    return remembered_description(text, path, lambda: _parse_toml_text(text, path))
+
+
+def _parse_toml_text(text: str, path: str) -> RobotDescription:
+    """Parse and check the TOML ``text``."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from xval.symbolic.cache import cache_root
+from xval.symbolic.cache import LINEARIZATIONS, cache_root
 
 __all__ = ["LINEARIZATION_VERSION", "remembered_linearization"]
 
@@ -38,7 +38,7 @@ def _path(entry_key: str, op: Sequence[float], actuated: Sequence[int], a: np.nd
     for arr in (np.asarray(op, dtype=np.float64), a):
         h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes() + b"\0")
     key = h.hexdigest()
-    return cache_root() / "linearizations" / f"{key}.npz", key
+    return cache_root() / LINEARIZATIONS / f"{key}.npz", key
 
 
 def _read(path: Path, key: str, n2: int, na: int) -> tuple[np.ndarray, np.ndarray] | None:

@@ -12,7 +12,6 @@ All functions take and return float64 numpy arrays.  ``q`` in rad (m),
 
 from __future__ import annotations
 
-import functools
 import json
 import sys
 import threading
@@ -25,7 +24,7 @@ import numpy as np
 
 from xval.symbolic import __version__
 from xval.symbolic.batch_methods import BatchMethods
-from xval.symbolic.cache import CacheEntry, cache_root, key_material, key_of, lookup, store
+from xval.symbolic.cache import CacheEntry, cache_root, key_material, key_of, lookup, source_digest, store
 
 ROBOTS = Path(__file__).resolve().parent / "robots"
 DEFAULT_ROBOT = ROBOTS / "scara_pendulum.toml"
@@ -322,17 +321,6 @@ def _open(entry: CacheEntry, cache_hit: bool, timings: dict[str, float]) -> Comp
     return model
 
 
-@functools.lru_cache(maxsize=1)
-def _source_digest() -> str:
-    """SHA-256 of the symbolic package's own source: a changed derivation never reuses an old entry (read once per process)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
-        h.update(f.name.encode() + b"\0" + f.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def load_model(path: str | Path = DEFAULT_ROBOT, *, rebuild: bool = False, compiler: str | None | bool = True) -> CompiledModel:
     """Load (or derive, compile and cache) the model of a description.
 
@@ -366,7 +354,7 @@ def load_model(path: str | Path = DEFAULT_ROBOT, *, rebuild: bool = False, compi
         **reading,
         xval_version=__version__,
         codegen_version=CODEGEN_VERSION,
-        source_digest=_source_digest(),
+        source_digest=source_digest(),
         backend="c" if compiler else "casadi",
         # the compiled entry points are a CPython extension built against this numpy
         python=sys.implementation.cache_tag,

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from two_r import two_r_toml
 
-from xval.symbolic.cache import MANIFEST, cache_root, verify
+from xval.symbolic.cache import DESCRIPTIONS, LINEARIZATIONS, MANIFEST, SIDE_STORES, cache_root, verify
 from xval.symbolic.model import load_model
 
 ROBOT = two_r_toml("cache_2r")
@@ -180,10 +180,14 @@ def test_two_processes_derive_the_same_fresh_description(tmp_path):
     assert results[0]["key"] == results[1]["key"]
     assert results[0]["fingerprint"] == results[1]["fingerprint"]
     root = tmp_path / "cache"
-    # besides the entries, the cache holds the remembered linearizations (symbolic.linearization_memo): only whole files
-    entries = [p for p in root.iterdir() if not p.name.startswith(".") and p.name != "linearizations"]
+    # besides the entries, the cache holds the remembered linearizations and descriptions
+    # (symbolic.linearization_memo, symbolic.description_memo): only whole files
+    side = {LINEARIZATIONS: ".npz", DESCRIPTIONS: ".pickle"}
+    assert set(side) == set(SIDE_STORES)
+    entries = [p for p in root.iterdir() if not p.name.startswith(".") and p.name not in side]
     assert [p.name for p in entries] == [results[0]["key"]]
-    assert all(p.suffix == ".npz" and not p.name.startswith(".") for p in (root / "linearizations").glob("*"))
+    for folder, suffix in side.items():
+        assert all(p.suffix == suffix and not p.name.startswith(".") for p in (root / folder).glob("*"))
     assert verify(entries[0])
     assert [p.name for p in root.iterdir() if p.name.startswith((".build-", ".trash-"))] == []
     # a third load is a hit

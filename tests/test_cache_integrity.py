@@ -23,7 +23,7 @@ import pytest
 from two_r import two_r_toml
 
 from xval.harness.cli import main
-from xval.symbolic.cache import KEY_FILE, MANIFEST, cache_root
+from xval.symbolic.cache import KEY_FILE, MANIFEST, SIDE_STORES, cache_root
 from xval.symbolic.errors import CacheUnwritable
 from xval.symbolic.model import DEFAULT_ROBOT, load_model
 
@@ -219,7 +219,9 @@ def test_a_real_full_disk(tmp_path, monkeypatch, capsys):
         code, out, err = _run(capsys, "derive", str(_two_r(tmp_path)))
         _assert_one_line(code, err, root)
         assert "No space left on device" in err
-        assert [p.name for p in root.iterdir()] == []  # the half-built entry was removed
+        # the half-built entry was removed; what was remembered before it (the parsed TOML) is whole
+        assert [p.name for p in root.iterdir() if p.name not in SIDE_STORES] == []
+        assert [p.name for p in root.rglob(".*")] == []
 
 
 def test_a_real_read_only_mount(tmp_path, monkeypatch, capsys):
@@ -276,7 +278,7 @@ def test_two_builds_in_threads_do_not_interfere(tmp_path, monkeypatch):
         assert m.backend == "c" and m.meta["description"] == str(paths[i])
     assert results[0].key != results[1].key
     assert cache_root() == tmp_path / "cache"
-    assert sorted(p.name for p in cache_root().iterdir() if not p.name.startswith(".")) == sorted(r.key for r in results.values())
+    assert sorted(p.name for p in cache_root().iterdir() if not p.name.startswith(".") and p.name not in SIDE_STORES) == sorted(r.key for r in results.values())
 
 
 

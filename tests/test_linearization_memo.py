@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from two_r import two_r_toml
 
+from xval.symbolic.cache import LINEARIZATIONS
 from xval.symbolic.model import load_model
 
 
@@ -29,7 +30,7 @@ def _built(model) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _files(tmp_path):
-    return sorted((tmp_path / "cache" / "linearizations").glob("*.npz"))
+    return sorted((tmp_path / "cache" / LINEARIZATIONS).glob("*.npz"))
 
 
 def test_second_model_reads_the_same_bits(two_r, tmp_path):
@@ -92,13 +93,13 @@ def test_a_bad_file_is_rebuilt(two_r, tmp_path, damage):
 
 def test_an_unwritable_cache_only_costs_the_build(two_r, tmp_path):
     model = load_model(two_r)
-    (tmp_path / "cache" / "linearizations").write_text("not a folder")  # mkdir fails: nothing can be stored
+    (tmp_path / "cache" / LINEARIZATIONS).write_text("not a folder")  # mkdir fails: nothing can be stored
     A, B = model.linearization()
     assert model.meta["linearization_cached"] is False
     Ab, Bb = _built(model)
     np.testing.assert_array_equal(A, Ab)
     np.testing.assert_array_equal(B, Bb)
-    assert (tmp_path / "cache" / "linearizations").read_text() == "not a folder"  # left as it was
+    assert (tmp_path / "cache" / LINEARIZATIONS).read_text() == "not a folder"  # left as it was
 
 
 def test_a_warm_process_does_not_build_the_graph(two_r, tmp_path):
