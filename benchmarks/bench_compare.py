@@ -106,6 +106,20 @@ def _timed(cmd: list[str], env: dict[str, str], ok: tuple[int, ...] = (0,)) -> t
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
+def compile_bytecode() -> str:
+    """Compile xval's modules to bytecode, as pip does when it installs a package; returns what was done, for the output.
+
+    "Warm" includes Python's own cache: an editable install writes it at the first import
+    unless ``PYTHONDONTWRITEBYTECODE`` is set (it is in some sandboxes), and then every
+    fresh process compiles all of xval's modules again (about 0.1 s of each command).
+    """
+    import compileall
+
+    ok = all(compileall.compile_dir(ROOT / d, quiet=1) for d in ("harness", "symbolic"))
+    env = " (PYTHONDONTWRITEBYTECODE is set here: without this every process would compile them)" if os.environ.get("PYTHONDONTWRITEBYTECODE") else ""
+    return f"xval's modules compiled to bytecode first, as pip install does{env}" + ("" if ok else "; compileall reported errors")
+
+
 def warm_compare(tmp: Path, runs: int) -> dict[str, dict[str, float]]:
     """Import floor and warm default `xval compare`, overlapped and serial: median wall, CPU and timings_s (s)."""
     import json
@@ -127,9 +141,10 @@ def warm_compare(tmp: Path, runs: int) -> dict[str, dict[str, float]]:
 
 def print_warm(tmp: Path, runs: int) -> None:
     """Print :func:`warm_compare`."""
+    note = compile_bytecode()
     res = warm_compare(tmp, runs)
     floor = res["import floor"]["wall"]
-    print(f"\nwarm xval compare, default robot, every engine, fresh process, median of {runs} (s):")
+    print(f"\nwarm xval compare, default robot, every engine, fresh process, median of {runs} (s); {note}:")
     for label, row in res.items():
         ratio = "" if label == "import floor" else f"   {row['wall'] / floor:5.2f} x the import floor"
         goal = "" if label != "compare (overlap)" else f"   goal <= 3 s: {'met' if row['wall'] <= 3 else 'NOT met'}"

@@ -75,6 +75,23 @@ def key_material(path: Path, **settings: str) -> dict[str, str]:
     return {"description_sha256": digest, **{k: str(v) for k, v in settings.items()}}
 
 
+def store_file(path: Path, data: bytes) -> bool:
+    """Write ``data`` to ``path`` in a side store, whole or not at all; False when the cache cannot be written (nothing is left)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, partial = tempfile.mkstemp(prefix=".partial-", suffix=path.suffix, dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.replace(partial, path)
+        except BaseException:
+            Path(partial).unlink(missing_ok=True)
+            raise
+    except OSError:  # a read-only or full cache
+        return False
+    return True
+
+
 @functools.lru_cache(maxsize=1)
 def source_digest() -> str:
     """SHA-256 of the symbolic package's own source: a changed derivation never reuses an old entry (read once per process)."""

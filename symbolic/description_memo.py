@@ -14,15 +14,13 @@ costs the parse.  A TOML that fails its checks is never stored.
 from __future__ import annotations
 
 import hashlib
-import os
 import pickle
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from xval.symbolic.cache import DESCRIPTIONS, cache_root, source_digest
+from xval.symbolic.cache import DESCRIPTIONS, cache_root, source_digest, store_file
 
 if TYPE_CHECKING:
     from xval.symbolic.description import RobotDescription
@@ -56,17 +54,9 @@ def _read(path: Path, key: str) -> RobotDescription | None:
 def _write(path: Path, key: str, desc: RobotDescription) -> None:
     try:
         data = pickle.dumps((key, desc), protocol=pickle.HIGHEST_PROTOCOL)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, partial = tempfile.mkstemp(prefix=".partial-", suffix=".pickle", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.replace(partial, path)  # whole or not at all
-        except BaseException:
-            Path(partial).unlink(missing_ok=True)
-            raise
-    except (OSError, pickle.PicklingError, TypeError, AttributeError):
-        pass  # a read-only or full cache (or a description that cannot be pickled): parsed again next time
+    except (pickle.PicklingError, TypeError, AttributeError):  # a description that cannot be pickled: parsed each time
+        return
+    store_file(path, data)  # a read-only or full cache: parsed again next time
 
 
 def remembered_description(text: str, path: str, parse: Callable[[], RobotDescription]) -> RobotDescription:

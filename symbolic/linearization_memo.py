@@ -15,15 +15,14 @@ only costs the build.
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
+import io
 import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from xval.symbolic.cache import LINEARIZATIONS, cache_root
+from xval.symbolic.cache import LINEARIZATIONS, cache_root, store_file
 
 __all__ = ["LINEARIZATION_VERSION", "remembered_linearization"]
 
@@ -55,18 +54,9 @@ def _read(path: Path, key: str, n2: int, na: int) -> tuple[np.ndarray, np.ndarra
 
 
 def _write(path: Path, key: str, A: np.ndarray, B: np.ndarray) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, partial = tempfile.mkstemp(prefix=".partial-", suffix=".npz", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, key=np.array(key), A=A, B=B)
-            os.replace(partial, path)  # whole or not at all
-        except BaseException:
-            Path(partial).unlink(missing_ok=True)
-            raise
-    except OSError:
-        pass  # a read-only or full cache: the next process builds it again
+    buf = io.BytesIO()
+    np.savez(buf, key=np.array(key), A=A, B=B)
+    store_file(path, buf.getvalue())  # a read-only or full cache: the next process builds it again
 
 
 def remembered_linearization(entry_key: str, op: Sequence[float], actuated: Sequence[int], a: np.ndarray,
