@@ -16,11 +16,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from xval.harness.interrupts import INTERRUPTED_EXIT, guard_startup, started
+from xval.harness.interrupts import finished, guard_startup, started, stop_status
 
 if __name__ == "__main__" or Path(sys.argv[0]).name == "xval":
     # the command itself (``python -m xval.harness.cli``, the ``xval`` script): a Ctrl-C
-    # while the modules below import exits 130 with one line (harness.interrupts)
+    # (SIGTERM) while the modules below import exits 130 (143) with one line (harness.interrupts)
     guard_startup()
 
 from typing import TYPE_CHECKING, Any  # noqa: E402
@@ -171,11 +171,12 @@ from xval.harness import cli_check, cli_runs, cli_studies  # noqa: E402,F401
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI, turning user errors into a message and exit code 2."""
     try:
-        started()  # from here a Ctrl-C is a KeyboardInterrupt, which the command handles
+        started()  # from here a Ctrl-C (or SIGTERM) is a KeyboardInterrupt, which the command handles
         _run(argv)
     except KeyboardInterrupt:  # a Ctrl-C that reaches us while exiting (a latched one re-raised in cleanup)
-        sys.exit(INTERRUPTED_EXIT)
+        sys.exit(stop_status()[0])
     finally:
+        finished()
         _no_collection_at_exit()
 
 
@@ -199,8 +200,9 @@ def _run(argv: list[str] | None) -> None:
     try:
         cli.main(args=argv, prog_name="xval", standalone_mode=False)
     except click.exceptions.Abort:
-        click.echo("interrupted", err=True)
-        sys.exit(INTERRUPTED_EXIT)
+        code, word = stop_status()
+        click.echo(word, err=True)
+        sys.exit(code)
     except click.ClickException as exc:
         exc.show()
         sys.exit(2)
@@ -208,17 +210,22 @@ def _run(argv: list[str] | None) -> None:
         click.echo(f"xval: error: {exc}", err=True)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
-        click.echo("xval: interrupted; no partial files were left under their final names", err=True)
-        sys.exit(INTERRUPTED_EXIT)
+        _stopped()
     except ImportError as exc:
         if not isinstance(exc.__context__, KeyboardInterrupt):
             raise
         # Ctrl-C inside an import surfaces as "initialization failed": it is still an interruption
-        click.echo("xval: interrupted; no partial files were left under their final names", err=True)
-        sys.exit(INTERRUPTED_EXIT)
+        _stopped()
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     sys.exit(0)
+
+
+def _stopped() -> None:
+    """A Ctrl-C or a SIGTERM stopped the command: one line, exit 130 or 143."""
+    code, word = stop_status()
+    click.echo(f"xval: {word}; no partial files were left under their final names", err=True)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

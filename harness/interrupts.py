@@ -10,6 +10,11 @@ so that no worker is ever started without being stopped again.
 :func:`guard_startup` covers the command's own start: a Ctrl-C while
 ``xval`` still imports its modules ends it with exit 130 and one line, never
 a traceback (nothing is written before the command runs).
+
+SIGTERM (a CI job's timeout, ``kill``) stops the command the same way, exit
+143: from :func:`started` on it is turned into a SIGINT to this process, so
+the latch, the held-back steps and the cleanup are Ctrl-C's own
+(:func:`stop_status` gives the exit status and the word for the message).
 """
 
 from __future__ import annotations
@@ -23,6 +28,21 @@ from types import FrameType, TracebackType
 
 #: Exit status of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
 INTERRUPTED_EXIT = 130
+#: Exit status of a command stopped by SIGTERM (128 + SIGTERM).
+TERMINATED_EXIT = 143
+
+_terminated = {"seen": False}  # a SIGTERM reached this process
+
+
+def _on_sigterm(signum: int, frame: FrameType | None) -> None:
+    """SIGTERM: remembered, and handled as the Ctrl-C it is sent on as (held back where a Ctrl-C would be)."""
+    _terminated["seen"] = True
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+def stop_status() -> tuple[int, str]:
+    """``(exit status, word)`` of a command that a KeyboardInterrupt stops: ``(143, "terminated")`` after a SIGTERM, else ``(130, "interrupted")``."""
+    return (TERMINATED_EXIT, "terminated") if _terminated["seen"] else (INTERRUPTED_EXIT, "interrupted")
 
 
 def _main_thread() -> bool:
@@ -95,14 +115,15 @@ class SigintLatch:
 
 
 class _StartupGuard:
-    """SIGINT while the command starts: one line on stderr and exit 130 at once (see :func:`guard_startup`)."""
+    """SIGINT or SIGTERM while the command starts: one line on stderr and exit 130 or 143 at once (see :func:`guard_startup`)."""
 
     def __init__(self) -> None:
         self.active = False
 
     def __call__(self, signum: int, frame: FrameType | None) -> None:
-        os.write(2, b"xval: interrupted while starting; nothing was written\n")
-        os._exit(INTERRUPTED_EXIT)  # only imports have run: no file is open for writing, no worker exists
+        code, word = (TERMINATED_EXIT, b"terminated") if signum == signal.SIGTERM else (INTERRUPTED_EXIT, b"interrupted")
+        os.write(2, b"xval: " + word + b" while starting; nothing was written\n")
+        os._exit(code)  # only imports have run: no file is open for writing, no worker exists
 
 
 _GUARD = _StartupGuard()
@@ -118,13 +139,30 @@ def guard_startup() -> bool:
     if _GUARD.active or not _main_thread() or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         return False
     signal.signal(signal.SIGINT, _GUARD)
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _GUARD)
     _GUARD.active = True
     return True
 
 
 def started() -> None:
-    """Give SIGINT back to Python's default handler (KeyboardInterrupt) if :func:`guard_startup` holds it."""
-    if _GUARD.active and _main_thread():
+    """Give SIGINT back to Python's default handler (KeyboardInterrupt) if :func:`guard_startup` holds it, and route SIGTERM to it.
+
+    SIGTERM is routed only in the main thread and over the default action
+    (or the startup guard): a caller's own handler is left alone.
+    """
+    if not _main_thread():
+        return
+    _terminated["seen"] = False
+    if _GUARD.active:
         if signal.getsignal(signal.SIGINT) is _GUARD:
             signal.signal(signal.SIGINT, signal.default_int_handler)
         _GUARD.active = False
+    if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, _GUARD):
+        signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def finished() -> None:
+    """Give SIGTERM its default action back if :func:`started` routed it (a command run inside another program, e.g. a test, leaves it as it was)."""
+    if _main_thread() and signal.getsignal(signal.SIGTERM) is _on_sigterm:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)

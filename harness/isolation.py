@@ -169,6 +169,9 @@ def _child(conn: Any, fn: Callable[..., Any], args: tuple[Any, ...], kwargs: dic
     # A Ctrl-C at the terminal reaches the whole process group: the worker
     # stops with KeyboardInterrupt and says so, the parent stops everything.
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    # SIGTERM ends a worker as it would any process (the command's own handler, which
+    # turns it into a Ctrl-C of the command, is not the worker's): an engine failure
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     code = 0
     try:
         try:

@@ -8,7 +8,8 @@ command alone (``kill -INT``) or to its whole process group (Ctrl-C at a
 terminal, which every worker receives too).  Each time the command must exit
 130 with "interrupted" and no traceback, within a bound; leave no process of
 its group alive; and leave the previous run folder byte for byte as it was,
-with no temporary folder or file beside or inside it.
+with no temporary folder or file beside or inside it.  A SIGTERM (a CI job's
+timeout) is held to the same, with exit 143 and "terminated".
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DRIVER = r"""
 import os, runpy, signal, sys
 signal.signal(signal.SIGINT, signal.default_int_handler)  # as from a terminal, even when pytest was started with it ignored
+signal.signal(signal.SIGTERM, signal.SIG_DFL)
 import xval, xval.harness
 os.write(1, b"ready\n")
 sys.argv = ["xval", *sys.argv[1:]]
@@ -86,6 +88,17 @@ def test_the_default_run_is_the_overlapped_one():
 @pytest.mark.parametrize("to_group", [False, True], ids=["to-command", "to-group"])
 @pytest.mark.parametrize("delay", [0.1, 0.3, 0.6, 1.2, 2.0, 3.0])
 def test_sigint_leaves_the_previous_run_and_no_process(previous_run, tmp_path, delay, to_group):
+    _stop_and_check(previous_run, tmp_path, delay, to_group, signal.SIGINT, 130, "interrupted")
+
+
+@pytest.mark.parametrize("to_group", [False, True], ids=["to-command", "to-group"])
+@pytest.mark.parametrize("delay", [0.1, 0.6, 2.0])
+def test_sigterm_stops_it_as_ctrl_c_does_with_exit_143(previous_run, tmp_path, delay, to_group):
+    # a CI job's timeout, or kill: the same cleanup, the status a shell reports for SIGTERM
+    _stop_and_check(previous_run, tmp_path, delay, to_group, signal.SIGTERM, 143, "terminated")
+
+
+def _stop_and_check(previous_run, tmp_path, delay: float, to_group: bool, sig: int, code: int, word: str) -> None:
     out = tmp_path / "run"
     shutil.copytree(previous_run, out)
     before = _snapshot(out)
@@ -95,15 +108,15 @@ def test_sigint_leaves_the_previous_run_and_no_process(previous_run, tmp_path, d
     try:
         assert proc.stdout is not None and proc.stdout.readline() == b"ready\n"
         time.sleep(delay)
-        assert proc.poll() is None, "the run ended before the SIGINT: lengthen ARGS' --duration"
+        assert proc.poll() is None, "the run ended before the signal: lengthen ARGS' --duration"
         if to_group:
-            os.killpg(proc.pid, signal.SIGINT)
+            os.killpg(proc.pid, sig)
         else:
-            proc.send_signal(signal.SIGINT)
+            proc.send_signal(sig)
         try:
             _, err = proc.communicate(timeout=STOP_S)
         except subprocess.TimeoutExpired:
-            pytest.fail(f"still running {STOP_S:g} s after the SIGINT; alive: {_session_alive(proc.pid)}")
+            pytest.fail(f"still running {STOP_S:g} s after the signal; alive: {_session_alive(proc.pid)}")
         alive = _session_alive(proc.pid)  # right as the command has exited
     finally:
         if proc.poll() is None:
@@ -114,8 +127,8 @@ def test_sigint_leaves_the_previous_run_and_no_process(previous_run, tmp_path, d
         except ProcessLookupError:
             pass
     text = err.decode(errors="replace")
-    assert proc.returncode == 130, (proc.returncode, text[-3000:])
-    assert "interrupted" in text and "Traceback" not in text, text[-3000:]
+    assert proc.returncode == code, (proc.returncode, text[-3000:])
+    assert word in text and "Traceback" not in text, text[-3000:]
     assert alive == [], alive
     assert _snapshot(out) == before  # the previous files, complete; nothing partial
     leftovers = [p.name for p in out.parent.iterdir() if ".tmp-" in p.name or ".old-" in p.name]
