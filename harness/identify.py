@@ -284,8 +284,8 @@ def _torque_plot(cm: CompiledModel, result: dict[str, Any], runs: dict[str, Exci
     run = runs[e]
     if "dynamic" not in result["engines"].get(e, {}):
         return None
-    from xval.harness import plots
+    from xval.harness import plots, plots_studies
 
     a = np.nan_to_num(np.array([np.nan if (v := result["engines"][e]["dynamic"]["estimates"][n]) is None else v for n in cm.base_names], dtype=float))
     pred = np.einsum("kij,j->ki", cm.phi_d_many(run.q[:-1], run.qd[:-1], run.qdd), a)
-    return plots.png(plots.torque_fit(run.t[:-1], run.tau, pred, e, list(cm.actuated)))
+    return plots.png(plots_studies.torque_fit(run.t[:-1], run.tau, pred, e, list(cm.actuated)))

@@ -254,11 +254,11 @@ METRIC_LABELS = {"energy_drift_J": "max |H − H0| (J)", "traj_error_rad": "max 
 
 
 def _figures(report: dict) -> dict[str, bytes]:
-    """``error_vs_h.png`` and ``pareto.png`` (see :mod:`xval.harness.plots`)."""
+    """``error_vs_h.png`` and ``pareto.png`` (see :mod:`xval.harness.plots_studies`)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    from xval.harness import plots
+    from xval.harness import plots, plots_studies
 
     cells_ = [r for r in report["cells"] if r.get("h_s") is not None]
     scen = report["grid"]["scenarios"]
@@ -269,8 +269,8 @@ def _figures(report: dict) -> dict[str, bytes]:
         for g, o in per.items():
             orders.setdefault((s, g), o)
     with matplotlib.rc_context({"font.size": 9, "axes.titlesize": 10}):
-        err = plots.sweep_error_vs_h([(s, m, METRIC_LABELS.get(m, m)) for s, m in panels], cells_, orders, fit["floor"] * fit["floor_factor"])
-        pareto = plots.sweep_pareto(list(scen), cells_)
+        err = plots_studies.sweep_error_vs_h([(s, m, METRIC_LABELS.get(m, m)) for s, m in panels], cells_, orders, fit["floor"] * fit["floor_factor"])
+        pareto = plots_studies.sweep_pareto(list(scen), cells_)
         return {"error_vs_h.png": plots.png(err), "pareto.png": plots.png(pareto)}
 
 
