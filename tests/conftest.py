@@ -42,3 +42,14 @@ def pendulum_bundle():
     from xval.harness.bundle import load_bundle
 
     return load_bundle(PENDULUM)
+
+
+@pytest.fixture()
+def private_two_r(tmp_path, monkeypatch):
+    """The 2R description of ``tests/two_r.py`` (with friction) in a private, empty cache."""
+    from two_r import two_r_toml
+
+    monkeypatch.setenv("XVAL_CACHE_DIR", str(tmp_path / "cache"))
+    path = tmp_path / "private_2r.toml"
+    path.write_text(two_r_toml("private_2r"))
+    return path

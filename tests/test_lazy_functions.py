@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from two_r import two_r_toml
 
 from xval.symbolic.model import load_model
 from xval.symbolic.read_options import ReadOptions, read_options, set_read_options
@@ -17,12 +16,9 @@ MODELS = Path(__file__).resolve().parent / "data" / "models"
 
 
 @pytest.fixture()
-def two_r(tmp_path, monkeypatch):
-    """A private cache and the 2R description with friction."""
-    monkeypatch.setenv("XVAL_CACHE_DIR", str(tmp_path / "cache"))
-    path = tmp_path / "lazy_2r.toml"
-    path.write_text(two_r_toml("lazy_2r"))
-    return path
+def two_r(private_two_r):
+    """A private cache and the 2R description (conftest)."""
+    return private_two_r
 
 
 def _numeric_jacobians(model, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:

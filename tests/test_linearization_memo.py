@@ -8,19 +8,15 @@ import sys
 
 import numpy as np
 import pytest
-from two_r import two_r_toml
 
 from xval.symbolic.cache import LINEARIZATIONS
 from xval.symbolic.model import load_model
 
 
 @pytest.fixture()
-def two_r(tmp_path, monkeypatch):
-    """A private cache and the 2R description."""
-    monkeypatch.setenv("XVAL_CACHE_DIR", str(tmp_path / "cache"))
-    path = tmp_path / "memo_2r.toml"
-    path.write_text(two_r_toml("memo_2r"))
-    return path
+def two_r(private_two_r):
+    """A private cache and the 2R description (conftest)."""
+    return private_two_r
 
 
 def _built(model) -> tuple[np.ndarray, np.ndarray]:
