@@ -19,7 +19,7 @@ from xval.harness.metrics_dissipation import JointFriction
 from xval.harness.reference_dissipation import SETTING, reference_dissipation, reference_friction, reference_rhs
 from xval.harness.results import RunResult
 from xval.harness.scenarios import Scenario
-from xval.harness.simulate import RunConfig, closed_loop, command_fn, finish_trajectory
+from xval.harness.simulate import RunConfig, closed_loop, command_fn, finish_trajectory, timed_out
 from xval.symbolic.model import CompiledModel
 
 #: Reference tolerances: tightening them tenfold moves the lq trajectory by
@@ -78,8 +78,7 @@ def run_reference(
     traj = finish_trajectory(model, traj)
     # W_d integrated beside this integration (same f, held u, tolerances; None without friction);
     # not after a timeout, whose budget it would double
-    timed_out = status == "failed" and reason.startswith("timeout")
-    diss = reference_dissipation(model, traj, cfg.dt, rtol=rtol, atol=atol) if dissipated_work and not timed_out else None
+    diss = reference_dissipation(model, traj, cfg.dt, rtol=rtol, atol=atol) if dissipated_work and not timed_out(status, reason) else None
     if diss is not None:
         traj.dissipated = diss.work
         info["settings"]["dissipated_work"] = SETTING

@@ -94,6 +94,16 @@ def command_fn(controller: LQController | None, scenario: Scenario, model: Compi
     return lambda t, x: controller.command(x)
 
 
+def timeout_reason(timeout_s: float | None) -> str:
+    """The reason of a ``failed`` run that ran out of its wall-time budget (see :func:`timed_out`)."""
+    return f"timeout: exceeded {timeout_s:g} s of wall time"
+
+
+def timed_out(status: str, reason: str) -> bool:
+    """Whether a run ended because its budget ran out (:func:`closed_loop`'s ``failed`` with :func:`timeout_reason`)."""
+    return status == "failed" and reason.startswith("timeout:")
+
+
 def closed_loop(
     scenario: Scenario,
     x0: np.ndarray,
@@ -121,7 +131,7 @@ def closed_loop(
         except XvalError:
             raise
         except BudgetExceeded:  # the budget ran out inside one control interval
-            status, reason, diverged_at = "failed", f"timeout: exceeded {timeout_s:g} s of wall time", float(t[k])
+            status, reason, diverged_at = "failed", timeout_reason(timeout_s), float(t[k])
             k_done = k
             break
         except Exception as exc:  # an engine raising mid-run: keep what we have
@@ -140,7 +150,7 @@ def closed_loop(
         X[k + 1] = x
         heartbeat()
         if timeout_s is not None and time.perf_counter() - start > timeout_s:
-            status, reason, diverged_at = "failed", f"timeout: exceeded {timeout_s:g} s of wall time", float(t[k + 1])
+            status, reason, diverged_at = "failed", timeout_reason(timeout_s), float(t[k + 1])
             k_done = k + 1
             break
     wall = time.perf_counter() - start

@@ -297,3 +297,16 @@ def test_friction_power_is_the_rate_times_the_friction_force(kinds):
         for qd in (rng.normal(size=3), np.array([2e-4, -5e-4, 0.0])):
             law = np.sign(qd) if eps is None else np.tanh(qd / eps)
             assert power(qd) == pytest.approx(float(np.sum(qd * (fv * qd + fs * law + fo))), rel=1e-14, abs=1e-18)
+
+
+def test_a_reference_run_out_of_time_skips_the_dissipated_work(pendulum):
+    # W_d is integrated after the run, over its samples: after a timeout it would double the spent budget
+    from xval.harness.simulate import timed_out
+
+    sc = Scenario("passive", "released from rest", 200.0, np.array([1.0, 0.0]), "none", "conserve-energy")
+    cut = run_reference(pendulum, None, sc, RunConfig(dt=0.01, timeout_s=0.05))
+    assert timed_out(cut.status, cut.reason), (cut.status, cut.reason)
+    assert 1 < len(cut.trajectory.t) < 20001 and cut.trajectory.dissipated is None
+    whole = run_reference(pendulum, None, sc.with_duration(0.2), RunConfig(dt=0.01))
+    assert not timed_out(whole.status, whole.reason) and whole.trajectory.dissipated is not None
+    assert not timed_out("failed", "ValueError: timeout of something else")
