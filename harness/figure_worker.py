@@ -18,7 +18,7 @@ import multiprocessing as mp
 from collections.abc import Mapping
 from typing import Any
 
-from xval.harness.report_figures import Drawn, Figure, PlotInputs, Task, draw, in_order, overall_tasks, plotting, scenario_tasks
+from xval.harness.report_figures import Drawn, Figure, PlotInputs, Task, all_tasks, draw, in_order, overall_tasks, plotting, scenario_tasks
 
 __all__ = ["FIGURE_WORKERS", "FigureWorker"]
 
@@ -47,10 +47,9 @@ class FigureWorker:
 
         self._robot = robot
         self._jobs: list[tuple[Any, Any]] = []  # (job, the pipe's writing end)
-        self._inputs: PlotInputs | None = None
+        self._inputs: PlotInputs | None = None  # set by close()
         self._trajs: dict[str, dict[str, Any]] = {}
         self._notes: list[str] = []
-        self._closed = False
         if isolation_enabled():
             ctx = mp.get_context("fork")
             workers = FIGURE_WORKERS if workers is None else workers
@@ -61,25 +60,19 @@ class FigureWorker:
                 self._jobs.append((start_isolated(_draw_in_worker, reader, writer, robot, k, workers), writer))
                 reader.close()
 
-    def _plot_inputs(self, scenarios: tuple[str, ...], conserve_energy: frozenset[str]) -> PlotInputs:
-        robot = self._robot
-        return PlotInputs(tuple(scenarios), frozenset(conserve_energy), lambda: (robot, ""))
-
     def add(self, scenarios: tuple[str, ...], conserve_energy: frozenset[str], scenario: str, trajs: Mapping[str, Any], notes: list[str]) -> None:
         """Send one finished scenario's trajectories (by simulator, as :func:`xval.harness.report.trajectories_of` gives them).
 
         ``scenarios`` (every scenario, in run order) and ``conserve_energy``
         are :class:`PlotInputs`'; ``notes`` are the scenario's (e.g. runs without a trajectory).
         """
-        self._inputs = self._plot_inputs(scenarios, conserve_energy)
         self._trajs[scenario] = dict(trajs)
         self._notes += notes
         self._send(("scenario", tuple(scenarios), frozenset(conserve_energy), scenario, dict(trajs)))
 
     def close(self, scenarios: tuple[str, ...], conserve_energy: frozenset[str]) -> None:
         """No more scenarios (``scenarios`` and ``conserve_energy`` as in :meth:`add`): the workers finish the figures."""
-        self._inputs = self._plot_inputs(scenarios, conserve_energy)
-        self._closed = True
+        self._inputs = _plot_inputs(self._robot, scenarios, conserve_energy)
         self._send(("end", tuple(scenarios), frozenset(conserve_energy)))
         for _, writer in self._jobs:
             writer.close()
@@ -97,7 +90,7 @@ class FigureWorker:
         """``(figures, notes)``; a worker's exception is raised here."""
         from xval.harness.isolation import EngineFailed
 
-        if not self._closed or self._inputs is None:
+        if self._inputs is None:
             raise RuntimeError("FigureWorker.result() before close()")
         inputs, trajs = self._inputs, self._trajs
         drawn: dict[Task, Drawn] = {}
@@ -106,7 +99,7 @@ class FigureWorker:
                 drawn.update(job.result())
             except EngineFailed:  # the worker died: its tasks are drawn below
                 pass
-        tasks = [t for s, runs in trajs.items() for t in scenario_tasks(inputs, s, runs)] + overall_tasks(trajs)
+        tasks = all_tasks(inputs, trajs)
         missing = [t for t in tasks if t not in drawn]
         if missing:
             with plotting():
@@ -119,6 +112,10 @@ class FigureWorker:
         for job, writer in self._jobs:
             job.cancel()
             writer.close()
+
+
+def _plot_inputs(robot: Any, scenarios: tuple[str, ...], conserve_energy: frozenset[str]) -> PlotInputs:
+    return PlotInputs(tuple(scenarios), frozenset(conserve_energy), lambda: (robot, ""))
 
 
 def _draw_in_worker(reader: Any, writer: Any, robot: Any, k: int, workers: int) -> dict[Task, Drawn]:
@@ -152,7 +149,7 @@ def _draw_in_worker(reader: Any, writer: Any, robot: Any, k: int, workers: int) 
         while not reader.poll(10.0):
             heartbeat()
         msg = reader.recv()
-        inputs = PlotInputs(msg[1], msg[2], lambda: (robot, ""))
+        inputs = _plot_inputs(robot, msg[1], msg[2])
         if msg[0] == "end":
             share(inputs, overall_tasks(trajs))
             return drawn

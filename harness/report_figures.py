@@ -22,7 +22,7 @@ import numpy as np
 
 from xval.harness import plots
 
-__all__ = ["Drawn", "Figure", "PlotInputs", "Task", "draw", "figures", "in_order", "overall_tasks", "plotting", "scenario_tasks"]
+__all__ = ["Drawn", "Figure", "PlotInputs", "Task", "all_tasks", "draw", "figures", "in_order", "overall_tasks", "plotting", "scenario_tasks"]
 
 #: One figure: ``(file name, PNG bytes, caption, section)``.
 Figure = tuple[str, bytes, str, str]
@@ -86,6 +86,11 @@ def overall_tasks(trajs: Mapping[str, Mapping[str, Any]]) -> list[Task]:
     return [("errors", ""), ("residuals", "")] if any(trajs.values()) else []
 
 
+def all_tasks(inputs: PlotInputs, trajs: Mapping[str, Mapping[str, Any]]) -> list[Task]:
+    """Every task of a comparison: each scenario's in run order, then those over every scenario."""
+    return [t for s, runs in trajs.items() for t in scenario_tasks(inputs, s, runs)] + overall_tasks(trajs)
+
+
 def draw(inputs: PlotInputs, task: Task, trajs: Mapping[str, Mapping[str, Any]]) -> Drawn:
     """Draw one task from the trajectories (by scenario, then simulator); call inside :func:`plotting`."""
     kind, scen = task
@@ -130,7 +135,6 @@ def in_order(inputs: PlotInputs, trajs: Mapping[str, Mapping[str, Any]], drawn: 
 
 def figures(inputs: PlotInputs, trajs: Mapping[str, Mapping[str, Any]], notes: list[str]) -> list[Figure]:
     """Every plot of a comparison (``notes`` gets what was left out and why); drawing twice gives the same bytes."""
-    tasks = [t for s, runs in trajs.items() for t in scenario_tasks(inputs, s, runs)] + overall_tasks(trajs)
     with plotting():
-        drawn = {t: draw(inputs, t, trajs) for t in tasks}
+        drawn = {t: draw(inputs, t, trajs) for t in all_tasks(inputs, trajs)}
     return in_order(inputs, trajs, drawn, notes)
